@@ -1,0 +1,40 @@
+# Two commands (README): `make demo` sets up and runs the simulated robot; `make test` sets up
+# and runs lint, types and the default test suite. Everything lives in ./.venv.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: setup setup-robot demo test lint typecheck slow bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+
+# Robot-side install: no torch.
+$(VENV)/.robot: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q -e .
+	touch $@
+
+# Everything: training (torch CPU wheel pinned), dev tools, benchmark peers.
+$(VENV)/.full: pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q -e '.[train,dev,bench]'
+	touch $@ $(VENV)/.robot
+
+setup-robot: $(VENV)/.robot
+setup: $(VENV)/.full
+
+demo: $(VENV)/.robot
+	$(BIN)/robot-stack demo
+
+lint: $(VENV)/.full
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+test: lint
+	$(BIN)/pytest -q -m "not slow" -p no:cacheprovider
+
+slow: $(VENV)/.full
+	$(BIN)/pytest -q -m slow
+
+clean:
+	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache

@@ -1,0 +1,3 @@
+from robot_stack.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,16 @@
+"""The runtime's exception hierarchy.
+
+`UserInputError` is what bad input raises anywhere (a malformed map or config file, an
+impossible start/goal, an unknown preset): the CLI prints its message as one line on stderr
+and exits 2, with no traceback. The message names the file or field and the problem.
+"""
+
+from __future__ import annotations
+
+
+class RobotStackError(Exception):
+    """Base class of every error raised by robot_stack."""
+
+
+class UserInputError(RobotStackError, ValueError):
+    """Bad input from the user: the message is printed as-is and the CLI exits 2."""
