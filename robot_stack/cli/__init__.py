@@ -31,7 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim-firmware": ("sim_bridge.cli", "run simulated motor-controller firmware on a pty or TCP link"),
     "run": ("robot_stack.cli.run_cmd", "run the onboard runtime from a TOML deployment config"),
     "monitor": ("robot_stack.cli.monitor_cmd", "watch, record or replay a robot's zenoh telemetry"),
-    "demo": ("robot_stack.cli.demo_cmd", "the whole stack on a simulated robot: firmware process, runtime, telemetry"),
+    "demo": ("robot_stack.cli.demo_cmd", "the whole stack on a simulated robot (firmware, runtime, zenoh)"),
 }
 
 
@@ -68,7 +68,7 @@ def build_parser(only: str | None = None) -> tuple[argparse.ArgumentParser, dict
         # Only the chosen command's module is imported (and --help for all lists them cheaply).
         if only is None or only == name:
             try:
-                module: _Command = importlib.import_module(module_name)  # type: ignore[assignment]
+                module: _Command = importlib.import_module(module_name)
             except ModuleNotFoundError as exc:
                 if only == name:
                     fail(f"command {name!r} needs a missing package: {exc.name} "
