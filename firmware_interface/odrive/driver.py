@@ -147,6 +147,9 @@ class ODriveCanDriver:
             raise
         self._bus = bus
         try:
+            for n in self.node_ids:  # ask now rather than wait up to one heartbeat period
+                self._send(codec.encode_request(n, Cmd.HEARTBEAT))
+                self._send(codec.encode_request(n, Cmd.GET_ENCODER_ESTIMATES))
             self._wait(lambda fb: fb.heartbeat is not None and fb.encoder is not None,
                        "a heartbeat and an encoder estimate")
         except DriverError:
