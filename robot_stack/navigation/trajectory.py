@@ -1,0 +1,256 @@
+"""Cell paths → time-parameterised differential-drive trajectories.
+
+The model (what the lattice planner optimises and `metrics.score_trajectory` scores): the robot
+stops at every change of direction, rotates in place to the new heading by the shorter way
+(a reversal turns left, +π), then drives the straight leg; collinear cells are merged into one
+leg. Each rotation and each leg is a rest-to-rest trapezoidal velocity profile under the robot's
+limits (`v_max`, `a_max` for legs; `w_max`, `alpha_max` for rotations), or triangular when the
+move is too short to reach the limit. Because every piece starts and ends at rest, the cost of a
+trajectory is the sum of its pieces' costs, which is what makes the lattice search exact.
+
+Units: SI throughout (m, s, rad); yaw counter-clockwise from +x (REP-103).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_stack.errors import UserInputError
+from robot_stack.navigation.grid import Cell, GridMap
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Limits and energy model of a small differential-drive robot (SI units).
+
+    Energy (paper Eq. 9–10, with a rotational term): power p = α·v² + β·a² while driving, and
+    p = α·(ω·b/2)² + β·(ω̇·b/2)² while rotating in place, i.e. the same model applied to the
+    rim speed of the wheels (track width b), which move at ±ω·b/2 in a turn on the spot.
+    With α in W/(m/s)² and β in W/(m/s²)² the energy is in joules.
+    """
+
+    v_max_m_s: float = 0.5
+    a_max_m_s2: float = 1.0
+    w_max_rad_s: float = 2.0
+    alpha_max_rad_s2: float = 4.0
+    track_width_m: float = 0.2
+    energy_alpha: float = 1.0
+    energy_beta: float = 0.5
+    sample_dt_s: float = 0.02
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            minimum_ok = value >= 0 if f.name.startswith("energy_") else value > 0
+            if not (math.isfinite(value) and minimum_ok):
+                raise UserInputError(f"robot parameter {f.name} must be a finite "
+                                     f"{'non-negative' if f.name.startswith('energy_') else 'positive'} "
+                                     f"number, got {value}")
+
+    @property
+    def rim_factor(self) -> float:
+        """(b/2)²: converts ω² and ω̇² to wheel-rim v² and a² for the rotational energy term."""
+        return (self.track_width_m / 2.0) ** 2
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A rest-to-rest trapezoidal (or triangular) profile covering `amount` (m or rad, ≥ 0)."""
+
+    amount: float
+    peak: float        # highest speed reached (m/s or rad/s)
+    accel: float       # magnitude of acceleration and deceleration (m/s² or rad/s²)
+    t_accel_s: float   # duration of each ramp
+    t_cruise_s: float  # duration at `peak`
+
+    @property
+    def duration_s(self) -> float:
+        return 2.0 * self.t_accel_s + self.t_cruise_s
+
+    def integral_speed_sq(self) -> float:
+        """∫ speed² dt over the profile (exact)."""
+        return 2.0 * self.peak ** 3 / (3.0 * self.accel) + self.peak ** 2 * self.t_cruise_s
+
+    def integral_accel_sq(self) -> float:
+        """∫ acceleration² dt over the profile (exact)."""
+        return self.accel ** 2 * 2.0 * self.t_accel_s
+
+    def evaluate(self, tau: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64],
+                                                          NDArray[np.float64]]:
+        """(covered amount, speed, acceleration) at times `tau` (s) since the profile's start."""
+        tau = np.clip(tau, 0.0, self.duration_s)
+        a, ta, tc, vp = self.accel, self.t_accel_s, self.t_cruise_s, self.peak
+        ramp_up, cruise = tau < ta, (tau >= ta) & (tau < ta + tc)
+        down = ~(ramp_up | cruise)
+        td = np.maximum(self.duration_s - tau, 0.0)  # time left, for the ramp down
+        s = np.where(ramp_up, 0.5 * a * tau ** 2,
+                     np.where(cruise, 0.5 * a * ta ** 2 + vp * (tau - ta), self.amount - 0.5 * a * td ** 2))
+        v = np.where(ramp_up, a * tau, np.where(cruise, vp, a * td))
+        acc = np.where(ramp_up, a, np.where(cruise, 0.0, -a))
+        acc = np.where(down & (td <= 0.0), 0.0, acc)
+        return s, v, acc
+
+
+def trapezoid(amount: float, v_max: float, a_max: float) -> Profile:
+    """The fastest rest-to-rest profile covering `amount` ≥ 0 under `v_max` and `a_max`."""
+    if amount <= 0.0:
+        return Profile(0.0, 0.0, a_max, 0.0, 0.0)
+    if amount >= v_max ** 2 / a_max:
+        return Profile(amount, v_max, a_max, v_max / a_max, (amount - v_max ** 2 / a_max) / v_max)
+    peak = math.sqrt(amount * a_max)
+    return Profile(amount, peak, a_max, peak / a_max, 0.0)
+
+
+def straight_cost(distance_m: float, params: RobotParams) -> tuple[float, float]:
+    """(time s, energy J) of driving `distance_m` straight from rest to rest."""
+    p = trapezoid(distance_m, params.v_max_m_s, params.a_max_m_s2)
+    energy = params.energy_alpha * p.integral_speed_sq() + params.energy_beta * p.integral_accel_sq()
+    return p.duration_s, energy
+
+
+def rotation_cost(angle_rad: float, params: RobotParams) -> tuple[float, float]:
+    """(time s, energy J) of rotating in place by |angle_rad| from rest to rest."""
+    p = trapezoid(abs(angle_rad), params.w_max_rad_s, params.alpha_max_rad_s2)
+    k = params.rim_factor
+    energy = k * (params.energy_alpha * p.integral_speed_sq() + params.energy_beta * p.integral_accel_sq())
+    return p.duration_s, energy
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One piece of a trajectory: an in-place rotation or a straight leg, rest to rest."""
+
+    kind: str                      # "rotate" or "straight"
+    t0_s: float
+    pose0: tuple[float, float, float]  # x m, y m, yaw rad at the start
+    amount: float                  # signed angle (rad, + = left) or distance (m, ≥ 0)
+    profile: Profile
+
+    @property
+    def duration_s(self) -> float:
+        return self.profile.duration_s
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A sampled trajectory plus the exact pieces it was sampled from.
+
+    Arrays share one time base `t` (s, from 0, step `params.sample_dt_s`, last sample at the
+    end): position x, y (m, world frame), yaw (rad, unwrapped), linear speed v (m/s), angular
+    speed w (rad/s, + = left), linear acceleration a (m/s²), angular acceleration alpha (rad/s²).
+    `segments` is the exact description; metrics are computed from it, not from the samples.
+    """
+
+    t: NDArray[np.float64]
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    yaw: NDArray[np.float64]
+    v: NDArray[np.float64]
+    w: NDArray[np.float64]
+    a: NDArray[np.float64]
+    alpha: NDArray[np.float64]
+    segments: tuple[Segment, ...]
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def turns(self) -> int:
+        """Direction changes along the path: rotations that follow a straight leg."""
+        count, driven = 0, False
+        for seg in self.segments:
+            if seg.kind == "straight":
+                driven = True
+            elif driven:
+                count += 1
+        return count
+
+
+def wrap_angle(angle_rad: float) -> float:
+    """Angle wrapped to (−π, π]; an exact reversal maps to +π (turn left)."""
+    wrapped = math.remainder(angle_rad, 2.0 * math.pi)
+    return math.pi if wrapped <= -math.pi + 1e-12 else wrapped
+
+
+def merge_collinear(points: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+    """Drop repeated points and the interior points of straight runs (same direction)."""
+    out: list[tuple[float, float]] = []
+    for p in points:
+        if out and math.isclose(p[0], out[-1][0], abs_tol=1e-12) and math.isclose(p[1], out[-1][1],
+                                                                                  abs_tol=1e-12):
+            continue
+        if len(out) >= 2:
+            (ax, ay), (bx, by) = out[-2], out[-1]
+            ux, uy, wx, wy = bx - ax, by - ay, p[0] - bx, p[1] - by
+            cross, dot = ux * wy - uy * wx, ux * wx + uy * wy
+            if abs(cross) <= 1e-9 * math.hypot(ux, uy) * math.hypot(wx, wy) and dot > 0:
+                out[-1] = p
+                continue
+        out.append(p)
+    return out
+
+
+def cells_to_trajectory(grid: GridMap, path: Sequence[Cell], params: RobotParams | None = None,
+                        start_heading_rad: float = 0.0) -> Trajectory:
+    """The trajectory the robot drives along `path` (cells or any-angle waypoints).
+
+    Consecutive cells need not be adjacent (any-angle waypoints are fine); positions are cell
+    centres in the world frame. An empty or one-cell path gives a one-sample trajectory at rest.
+    Raises ValueError for an empty path.
+    """
+    if not path:
+        raise ValueError("cannot build a trajectory from an empty path")
+    params = params or RobotParams()
+    points = merge_collinear([grid.cell_center(c) for c in path])
+    segments: list[Segment] = []
+    t, yaw = 0.0, float(start_heading_rad)
+    x, y = points[0]
+    for nx, ny in points[1:]:
+        heading = math.atan2(ny - y, nx - x)
+        turn = wrap_angle(heading - yaw)
+        if abs(turn) > 1e-9:
+            prof = trapezoid(abs(turn), params.w_max_rad_s, params.alpha_max_rad_s2)
+            segments.append(Segment("rotate", t, (x, y, yaw), turn, prof))
+            t += prof.duration_s
+            yaw += turn
+        dist = math.hypot(nx - x, ny - y)
+        prof = trapezoid(dist, params.v_max_m_s, params.a_max_m_s2)
+        segments.append(Segment("straight", t, (x, y, yaw), dist, prof))
+        t += prof.duration_s
+        x, y = nx, ny
+    return _sample(segments, t, (points[0][0], points[0][1], float(start_heading_rad)), params.sample_dt_s)
+
+
+def _sample(segments: list[Segment], total_s: float, pose0: tuple[float, float, float],
+            dt: float) -> Trajectory:
+    n = math.floor(total_s / dt + 1e-9) + 1
+    t = np.arange(n, dtype=np.float64) * dt
+    if total_s - t[-1] > 1e-9:
+        t = np.append(t, total_s)
+    x, y, yaw = np.full_like(t, pose0[0]), np.full_like(t, pose0[1]), np.full_like(t, pose0[2])
+    v, w, a, alpha = (np.zeros_like(t) for _ in range(4))
+    for seg in segments:
+        # Each sample belongs to the piece whose [t0, t1) holds it; the last sample takes the end pose.
+        t1 = seg.t0_s + seg.duration_s
+        m = (t >= seg.t0_s) & ((t < t1) | (seg is segments[-1]))
+        s, sp, acc = seg.profile.evaluate(t[m] - seg.t0_s)
+        sx, sy, syaw = seg.pose0
+        if seg.kind == "rotate":
+            sign = 1.0 if seg.amount >= 0 else -1.0
+            x[m], y[m], yaw[m], w[m], alpha[m] = sx, sy, syaw + sign * s, sign * sp, sign * acc
+        else:
+            x[m], y[m], yaw[m] = sx + s * math.cos(syaw), sy + s * math.sin(syaw), syaw
+            v[m], a[m] = sp, acc
+        later = t >= t1
+        if seg.kind == "rotate":
+            x[later], y[later], yaw[later] = sx, sy, syaw + seg.amount
+        else:
+            x[later], y[later] = sx + seg.amount * math.cos(syaw), sy + seg.amount * math.sin(syaw)
+            yaw[later] = syaw
+    return Trajectory(t, x, y, yaw, v, w, a, alpha, tuple(segments))
