@@ -1,0 +1,337 @@
+"""Typed telemetry records: one frozen dataclass per topic under `robot/<id>/<topic>`.
+
+Every record carries `t_s`, the publisher's monotonic time in seconds, and travels as one JSON
+object with the schema version under `"v"` (`SCHEMA_VERSION`). Fields are plain floats, ints,
+bools, strings and sequences of them, in SI units named in the field (`_m`, `_rad`, `_rad_s`, `_s`).
+Sequences are stored as tuples, so a record is immutable and compares equal after a JSON round trip.
+
+JSON rules (docs/telemetry.md is the reader's reference):
+- a non-finite float (NaN, ±inf) is written as `null` and read back as NaN, so a record that
+  reports a bad value never makes the encoder raise inside the control loop;
+- unknown keys are ignored when reading, so adding a field is backward compatible; removing or
+  renaming one bumps `SCHEMA_VERSION`, and a reader refuses any other version.
+
+`RECORD_TYPES` maps each topic name to its class; `decode_payload` turns a received payload into
+the record, raising `TelemetryDecodeError` (a `UserInputError`) that names the field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import typing
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar, TypeVar
+
+from robot_stack.errors import UserInputError
+
+SCHEMA_VERSION = 1
+
+R = TypeVar("R", bound="Record")
+
+
+class TelemetryDecodeError(UserInputError):
+    """A payload is not a valid record: the message names the topic and the field."""
+
+
+@dataclass(frozen=True, slots=True)
+class Record:
+    """Base of every telemetry record. Subclasses set `TOPIC`, the last key segment."""
+
+    TOPIC: ClassVar[str] = ""
+
+    t_s: float
+
+    def __post_init__(self) -> None:
+        # Lists (or numpy arrays) from the caller become tuples: records stay immutable and
+        # compare equal to what from_dict builds.
+        for name in _sequence_fields(type(self)):
+            value = getattr(self, name)
+            if not isinstance(value, tuple):
+                object.__setattr__(self, name, tuple(value))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-ready dict: `{"v": SCHEMA_VERSION, field: value, ...}`, non-finite → None."""
+        out: dict[str, Any] = {"v": SCHEMA_VERSION}
+        for name, kind in _field_kinds(type(self)).items():
+            out[name] = _jsonable(kind, getattr(self, name))
+        return out
+
+    def to_json(self) -> str:
+        """Compact JSON text of `to_dict()` (strict JSON: never NaN or Infinity)."""
+        return json.dumps(self.to_dict(), separators=(",", ":"), allow_nan=False)
+
+    @classmethod
+    def from_dict(cls: type[R], data: Mapping[str, Any]) -> R:
+        """Build the record from a decoded JSON object; raises `TelemetryDecodeError`."""
+        where = cls.TOPIC or cls.__name__
+        if not isinstance(data, Mapping):
+            raise TelemetryDecodeError(f"{where}: payload must be a JSON object, got {type(data).__name__}")
+        version = data.get("v")
+        if version != SCHEMA_VERSION:
+            raise TelemetryDecodeError(
+                f"{where}: schema version {version!r} is not supported (this reader: {SCHEMA_VERSION})"
+            )
+        kwargs: dict[str, Any] = {}
+        for name, kind in _field_kinds(cls).items():
+            if name not in data:
+                raise TelemetryDecodeError(f"{where}: field {name!r} is missing")
+            kwargs[name] = _decode(kind, data[name], f"{where}: field {name!r}")
+        return cls(**kwargs)
+
+
+@dataclass(frozen=True, slots=True)
+class PoseRecord(Record):
+    """EKF pose estimate, world frame (REP-103), published every loop tick.
+
+    covariance: 3×3 covariance of (x_m, y_m, yaw_rad), row-major, 9 values (m², m·rad, rad²).
+    cell: the grid cell (x column from the left, y row from the bottom) the pose falls in.
+    """
+
+    TOPIC: ClassVar[str] = "pose"
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    covariance: Sequence[float]
+    cell: Sequence[int]
+
+
+@dataclass(frozen=True, slots=True)
+class WheelsRecord(Record):
+    """Wheel feedback as read from the driver (left, right); `stamp_s` is the driver's own stamp."""
+
+    TOPIC: ClassVar[str] = "wheels"
+    positions_rad: Sequence[float]
+    velocities_rad_s: Sequence[float]
+    stamp_s: float
+    faults: Sequence[str]
+
+
+@dataclass(frozen=True, slots=True)
+class CmdRecord(Record):
+    """What was actually sent to the wheels, after the limiter, and what was asked before it."""
+
+    TOPIC: ClassVar[str] = "cmd"
+    left_rad_s: float
+    right_rad_s: float
+    requested_left_rad_s: float
+    requested_right_rad_s: float
+    limited: bool
+
+
+@dataclass(frozen=True, slots=True)
+class ActionRecord(Record):
+    """The policy's decision: action index and name; q_values empty for planner-backed policies."""
+
+    TOPIC: ClassVar[str] = "action"
+    index: int
+    name: str
+    q_values: Sequence[float]
+
+
+@dataclass(frozen=True, slots=True)
+class LoopRecord(Record):
+    """Control-loop timing. period_s: measured time since the previous tick; compute_s: time spent
+    in this tick's work; overruns: ticks whose work ran past the next deadline (cumulative);
+    deadline_misses: deadlines skipped, never caught up (cumulative); jitter_s: |period − nominal|."""
+
+    TOPIC: ClassVar[str] = "loop"
+    tick: int
+    period_s: float
+    compute_s: float
+    overruns: int
+    deadline_misses: int
+    jitter_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class DriverRecord(Record):
+    """Motor-driver lifecycle state ("open", "enabled", "stopped", "fault", ...) and active faults."""
+
+    TOPIC: ClassVar[str] = "driver"
+    state: str
+    faults: Sequence[str]
+
+
+@dataclass(frozen=True, slots=True)
+class ObjectivesRecord(Record):
+    """The paper's objectives accumulated since arming: distance (Eq. 8, m), energy (Eq. 9–10,
+    Σ(α·v² + β·a²)·Δt in the config's units), travel time (Eq. 11, s)."""
+
+    TOPIC: ClassVar[str] = "objectives"
+    distance_m: float
+    energy: float
+    time_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class EventRecord(Record):
+    """A discrete event: kind is one of `EVENT_KINDS` (others are allowed and shown as-is);
+    reason explains it ("stale feedback 0.21 s", "SIGINT", ...), empty when there is none."""
+
+    TOPIC: ClassVar[str] = "event"
+    kind: str
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class MissionRecord(Record):
+    """What the robot is doing, for monitors and replays: published when arming and republished
+    about once a second (latched) so a monitor that joins late still learns it.
+
+    map_spec: what `robot_stack.navigation.presets.resolve_map` accepts (a preset name or a file).
+    origin_*: world position of the map's lower-left corner; start/goal: cells (x, y);
+    planned_cells: the planner's path as flat [x0, y0, x1, y1, ...] cells, empty when none.
+    """
+
+    TOPIC: ClassVar[str] = "mission"
+    robot_id: str
+    map_spec: str
+    cell_size_m: float
+    origin_x_m: float
+    origin_y_m: float
+    start: Sequence[int]
+    goal: Sequence[int]
+    planned_cells: Sequence[int]
+    policy: str
+    loop_rate_hz: float
+
+
+@dataclass(frozen=True, slots=True)
+class GroundTruthRecord(Record):
+    """The simulator's true pose (sim and HIL only), same frame and units as `PoseRecord`."""
+
+    TOPIC: ClassVar[str] = "ground_truth"
+    x_m: float
+    y_m: float
+    yaw_rad: float
+
+
+RECORD_TYPES: dict[str, type[Record]] = {
+    cls.TOPIC: cls
+    for cls in (
+        PoseRecord, WheelsRecord, CmdRecord, ActionRecord, LoopRecord, DriverRecord,
+        ObjectivesRecord, EventRecord, MissionRecord, GroundTruthRecord,
+    )
+}
+
+# Event kinds the runtime emits; monitors show any string, these are the documented ones.
+EVENT_KINDS: frozenset[str] = frozenset(
+    {"armed", "goal_reached", "stopped", "fault", "estop", "disarmed", "replanned"}
+)
+
+
+def decode_payload(topic: str, payload: bytes | str) -> Record:
+    """Parse one payload received on `robot/<id>/<topic>`; raises `TelemetryDecodeError`."""
+    cls = RECORD_TYPES.get(topic)
+    if cls is None:
+        raise TelemetryDecodeError(f"unknown telemetry topic {topic!r} (known: {', '.join(RECORD_TYPES)})")
+    try:
+        data = json.loads(payload)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise TelemetryDecodeError(f"{topic}: payload is not JSON ({exc})") from None
+    return cls.from_dict(data)
+
+
+def json_schema(cls: type[Record]) -> dict[str, Any]:
+    """A JSON Schema (draft 2020-12) of the record's payload, derived from its fields."""
+    props: dict[str, Any] = {"v": {"const": SCHEMA_VERSION}}
+    for name, kind in _field_kinds(cls).items():
+        props[name] = _kind_schema(kind)
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": f"robot/<id>/{cls.TOPIC}",
+        "type": "object",
+        "required": ["v", *_field_kinds(cls)],
+        "properties": props,
+    }
+
+
+# ---- field codec ---------------------------------------------------------------------------
+
+_SCALARS: dict[str, type] = {"float": float, "int": int, "bool": bool, "str": str}
+
+
+_KINDS: dict[str, dict[str, str]] = {}
+_SEQUENCES: dict[str, tuple[str, ...]] = {}
+
+
+def _field_kinds(cls: type[Record]) -> dict[str, str]:
+    """field name → "float" | "int" | "bool" | "str" | "seq:<scalar>" from the annotations."""
+    key = cls.__qualname__ + "@" + cls.__module__
+    cached = _KINDS.get(key)
+    if cached is None:
+        cached = _KINDS[key] = _read_kinds(cls)
+    return cached
+
+
+def _read_kinds(cls: type[Record]) -> dict[str, str]:
+    hints = typing.get_type_hints(cls)
+    kinds: dict[str, str] = {}
+    for f in fields(cls):
+        hint = hints[f.name]
+        if typing.get_origin(hint) is Sequence:
+            (inner,) = typing.get_args(hint)
+            kinds[f.name] = "seq:" + inner.__name__
+        else:
+            kinds[f.name] = hint.__name__
+    return kinds
+
+
+def _decode(kind: str, value: Any, where: str) -> Any:
+    if kind.startswith("seq:"):
+        if not isinstance(value, list):
+            raise TelemetryDecodeError(f"{where} must be a list, got {_json_type(value)}")
+        return tuple(_decode(kind[4:], item, f"{where}[{i}]") for i, item in enumerate(value))
+    if kind == "float":
+        if value is None:
+            return math.nan
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise TelemetryDecodeError(f"{where} must be a number, got {_json_type(value)}")
+        return float(value)
+    expected = _SCALARS[kind]
+    # JSON true/false are Python bools, which are ints: refuse them where an int is meant.
+    if not isinstance(value, expected) or (expected is int and isinstance(value, bool)):
+        raise TelemetryDecodeError(f"{where} must be {kind}, got {_json_type(value)}")
+    return value
+
+
+def _kind_schema(kind: str) -> dict[str, Any]:
+    if kind.startswith("seq:"):
+        return {"type": "array", "items": _kind_schema(kind[4:])}
+    scalar_schemas: dict[str, dict[str, Any]] = {
+        "float": {"type": ["number", "null"]},
+        "int": {"type": "integer"},
+        "bool": {"type": "boolean"},
+        "str": {"type": "string"},
+    }
+    return scalar_schemas[kind]
+
+
+def _sequence_fields(cls: type[Record]) -> tuple[str, ...]:
+    key = cls.__qualname__ + "@" + cls.__module__
+    cached = _SEQUENCES.get(key)
+    if cached is None:
+        kinds = _field_kinds(cls)
+        cached = _SEQUENCES[key] = tuple(n for n, k in kinds.items() if k.startswith("seq:"))
+    return cached
+
+
+def _jsonable(kind: str, value: Any) -> Any:
+    # float()/int() also turn numpy scalars into the plain types json understands.
+    if kind.startswith("seq:"):
+        return [_jsonable(kind[4:], v) for v in value]
+    if kind == "float":
+        x = float(value)
+        return x if math.isfinite(x) else None
+    if kind == "int":
+        return int(value)
+    if kind == "bool":
+        return bool(value)
+    return str(value)
+
+
+def _json_type(value: Any) -> str:
+    names = {bool: "boolean", int: "integer", float: "number", str: "string", list: "list", dict: "object"}
+    return "null" if value is None else names.get(type(value), type(value).__name__)

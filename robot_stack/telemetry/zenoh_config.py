@@ -1,0 +1,109 @@
+"""The one place a `zenoh.Config` is built in this project.
+
+Every session robot-stack opens (the runtime's telemetry, `robot-stack monitor`, the demo, the
+tests) comes from `make_zenoh_config`, which always:
+- disables multicast and gossip scouting, so a session only talks to the endpoints it is given
+  and never discovers (or is discovered by) anything else on the network;
+- sets `listen/endpoints` and `connect/endpoints` explicitly (zenoh's default listens on every
+  interface, `tcp/[::]:7447` for a router);
+- accepts only loopback endpoints (`tcp/127.0.0.1:PORT`, `tcp/[::1]:PORT`) unless the caller
+  passes `allow_non_loopback=True`. A real robot that streams to a workstation needs its LAN
+  address here; that is a deliberate, visible choice in its config, and such a link should also
+  get zenoh's TLS and user/password authentication (docs/telemetry.md, "Another machine").
+
+Keys checked against eclipse-zenoh 1.10.2 by reading them back with `Config.get_json`.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+from robot_stack.errors import UserInputError
+
+if TYPE_CHECKING:
+    import zenoh
+
+DEFAULT_PORT = 7447
+DEFAULT_ENDPOINT = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+MODES = ("peer", "client", "router")
+# tls and quic carry the same host:port form; udp has no reliability, so telemetry does not use it.
+PROTOCOLS = ("tcp", "tls", "quic")
+
+
+class TelemetryConfigError(UserInputError):
+    """A zenoh mode or endpoint is invalid or not allowed; the message names it."""
+
+
+def make_zenoh_config(
+    mode: str,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    *,
+    allow_non_loopback: bool = False,
+    source: str = "telemetry",
+) -> zenoh.Config:
+    """A zenoh config with scouting off and exactly the given endpoints.
+
+    mode: "peer", "client" or "router". listen/connect: endpoints `PROTO/HOST:PORT` (a listen
+    port may be 0 for an ephemeral one). source: prefix for error messages, e.g. the config
+    file and field ("deploy/config/sim.toml: telemetry.listen").
+    Raises `TelemetryConfigError` for an unknown mode, a malformed endpoint, or a non-loopback
+    host when `allow_non_loopback` is False. Does not open anything.
+    """
+    import zenoh
+
+    if mode not in MODES:
+        raise TelemetryConfigError(f"{source}: mode {mode!r} is not one of {', '.join(MODES)}")
+    if mode == "client" and not connect:
+        raise TelemetryConfigError(f"{source}: a client needs at least one connect endpoint")
+    for endpoint in listen:
+        check_endpoint(endpoint, allow_non_loopback=allow_non_loopback, listen=True, source=source)
+    for endpoint in connect:
+        check_endpoint(endpoint, allow_non_loopback=allow_non_loopback, listen=False, source=source)
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("scouting/gossip/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return config
+
+
+def check_endpoint(
+    endpoint: str, *, allow_non_loopback: bool, listen: bool, source: str = "telemetry"
+) -> None:
+    """Validate one `PROTO/HOST:PORT` endpoint; raises `TelemetryConfigError` naming it."""
+    what = f"{source}: {'listen' if listen else 'connect'} endpoint {endpoint!r}"
+    proto, sep, address = endpoint.partition("/")
+    if not sep or proto not in PROTOCOLS:
+        raise TelemetryConfigError(f"{what}: expected {'|'.join(PROTOCOLS)}/HOST:PORT")
+    if any(c in address for c in "?#"):
+        # zenoh endpoint metadata (`#iface=eth0`, `?prio=...`) can rebind a link; keep it explicit.
+        if not allow_non_loopback:
+            raise TelemetryConfigError(f"{what}: endpoint options need allow_non_loopback")
+        address = address.split("?")[0].split("#")[0]
+    host, sep, port_text = address.rpartition(":")
+    if not sep or not host:
+        raise TelemetryConfigError(f"{what}: expected HOST:PORT after {proto}/")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise TelemetryConfigError(f"{what}: port {port_text!r} is not a number") from None
+    if not (0 if listen else 1) <= port <= 65535:
+        raise TelemetryConfigError(f"{what}: port {port} is out of range")
+    if allow_non_loopback:
+        return
+    bare = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    try:
+        loopback = ipaddress.ip_address(bare).is_loopback
+    except ValueError:
+        # A host name could resolve anywhere; only literal loopback addresses are accepted.
+        loopback = False
+    if not loopback:
+        raise TelemetryConfigError(
+            f"{what}: {host} is not a loopback address (use 127.0.0.1, or set "
+            "allow_non_loopback for a robot on a LAN; see docs/telemetry.md)"
+        )
