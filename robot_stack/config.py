@@ -1,0 +1,334 @@
+"""One deployment = one TOML file, validated at load into frozen typed objects (STYLE.md #8).
+
+Units are in the field names (`wheel_radius_m`, `rate_hz`, `feedback_timeout_s`). Nothing comes
+from the environment or the home directory. Every problem is reported as a `UserInputError`
+naming the file, the field and what is wrong, e.g.
+``deploy/config/sim.toml: [robot] wheel_radius_m: must be > 0, got -0.05``.
+Relative paths (the map file, the policy artifact) are relative to the config file's folder.
+Examples with every field documented: `deploy/config/*.toml`; reference: docs/runtime.md.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, TypeVar
+
+from robot_stack.errors import UserInputError
+
+Cell = tuple[int, int]
+T = TypeVar("T")
+
+DRIVER_KINDS = ("sim", "odrive-can", "roboclaw-serial")
+POLICY_KINDS = ("onnx", "astar", "lattice")
+OBSTACLE_SOURCES = ("none", "simulated", "topic")
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """[robot]: identity, geometry and the limits of the final speed limiter."""
+
+    id: str = "robot1"
+    wheel_radius_m: float = 0.05
+    wheel_separation_m: float = 0.30
+    max_linear_speed_m_s: float = 0.8
+    max_angular_speed_rad_s: float = 3.0
+    max_linear_accel_m_s2: float = 1.0
+    max_angular_accel_rad_s2: float = 6.0
+    max_wheel_speed_rad_s: float = 25.0
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """[mission]: the map, where the robot starts and where it must go, moving obstacles."""
+
+    map: str = "paper-env2"          # preset name or map file (relative to the config file)
+    map_seed: int = 0
+    cell_size_m: float = 0.5
+    start: Cell = (0, 0)
+    start_yaw_deg: float = 0.0
+    goals: tuple[Cell, ...] = ((28, 28),)
+    obstacle_source: str = "none"     # none | simulated | topic (robot/<id>/obstacles)
+    moving_obstacles: int = 0         # simulated movers
+    obstacle_seed: int = 0
+    max_duration_s: float = 300.0     # mission time limit; the loop stops the wheels after it
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """[policy]: which policy chooses the actions, and what it must agree to."""
+
+    kind: str = "onnx"                # onnx | astar | lattice
+    artifact: str = ""                # folder with policy.onnx + manifest.json (kind = onnx)
+    action_set: str = "grid4"         # must equal the manifest's action set
+    observation_features: tuple[str, ...] = ()  # if given, must equal the manifest's
+    observation_window: int = 0       # if > 0, must equal the manifest's
+    golden_check: bool = True         # run the manifest's golden vectors before arming
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """[loop]: control loop timing."""
+
+    rate_hz: float = 100.0
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """[motion]: how a motion primitive is tracked from the pose estimate."""
+
+    heading_gain_1_s: float = 6.0        # ω = gain · heading error while rotating / steering
+    heading_tolerance_rad: float = 0.03  # a rotation is done within this
+    cross_track_gain_1_m: float = 4.0    # extra steering per metre off the line while driving
+    stop_tolerance_m: float = 0.02       # stopping at a cell centre is done within this
+    turn_slowdown_rad: float = 0.3       # drive at full speed only when heading error is below
+
+
+@dataclass(frozen=True)
+class EkfConfig:
+    """[ekf]: noise of the pose filter (see robot_stack/estimation/ekf.py)."""
+
+    use_gyro: bool = False
+    wheel_var_per_m: float = 1e-4
+    wheel_floor_std_m: float = 1e-4
+    gyro_std_rad_s: float = 0.01
+    gyro_bias_walk_rad_s2: float = 1e-4
+    initial_pos_std_m: float = 0.01
+    initial_yaw_std_rad: float = 0.01
+    initial_bias_std_rad_s: float = 0.02
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """[safety]: when the loop stops the wheels, and the drive's own watchdog."""
+
+    feedback_timeout_s: float = 0.1        # wheel feedback older than this stops the robot
+    drive_watchdog_timeout_s: float = 0.5  # armed in the drive: a dead runtime stops the robot
+    max_decision_s: float = 30.0           # one action taking longer than this stops the robot
+
+
+@dataclass(frozen=True)
+class SimDriverConfig:
+    """[driver.sim]: the in-process simulated plant (sim_bridge.plant.PlantParams subset)."""
+
+    seed: int = 0
+    motor_time_constant_s: float = 0.05
+    slip_std: float = 0.0
+    wheel_speed_noise_std: float = 0.0
+    radius_mismatch: float = 0.0
+    gyro_noise_std: float = 0.0
+    gyro_bias_rad_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class OdriveConfig:
+    """[driver.odrive]: ODrive CANSimple over python-can."""
+
+    interface: str = "socketcan"       # any python-can interface: socketcan, slcan, pcan, ...
+    channel: str = "can0"
+    bitrate: int = 1_000_000
+    tty_baudrate: int = 115_200        # slcan serial adapters only
+    node_ids: tuple[int, int] = (0, 1)  # (left, right)
+    gear_ratio: float = 1.0            # motor turns per wheel turn
+    signs: tuple[int, int] = (1, -1)   # the right motor is mounted mirrored
+    feedback_timeout_s: float = 0.3    # missing heartbeats → DriverTimeout
+
+
+@dataclass(frozen=True)
+class RoboclawConfig:
+    """[driver.roboclaw]: RoboClaw packet serial over pyserial."""
+
+    port: str = "/dev/ttyACM0"
+    baudrate: int = 115_200
+    address: int = 0x80
+    counts_per_rev: float = 4096.0     # encoder counts per motor turn
+    gear_ratio: float = 10.0
+    signs: tuple[int, int] = (1, 1)    # (M1 left, M2 right)
+    reply_timeout_s: float = 0.02
+    accel_rad_s2: float = 40.0         # wheel acceleration the drive ramps with
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """[driver]: which motor controller, and its link."""
+
+    kind: str = "sim"
+    sim: SimDriverConfig = field(default_factory=SimDriverConfig)
+    odrive: OdriveConfig = field(default_factory=OdriveConfig)
+    roboclaw: RoboclawConfig = field(default_factory=RoboclawConfig)
+
+
+@dataclass(frozen=True)
+class TelemetryConfig:
+    """[telemetry]: the zenoh session (loopback by default; scouting always off)."""
+
+    enabled: bool = True
+    mode: str = "peer"                               # peer | client | router
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    allow_non_loopback: bool = False                 # set true on a robot reachable over a LAN
+    queue_size: int = 4096
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """A whole deployment. `path` is the file it came from ("" when built in code)."""
+
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    loop: LoopConfig = field(default_factory=LoopConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
+    ekf: EkfConfig = field(default_factory=EkfConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    driver: DriverConfig = field(default_factory=DriverConfig)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    path: str = ""
+
+    def resolve(self, relative: str) -> Path:
+        """A path from the config, relative to the config file's folder."""
+        p = Path(relative)
+        return p if p.is_absolute() or not self.path else Path(self.path).parent / p
+
+
+# ------------------------------------------------------------------------------------------
+# loading and validation
+
+def load_config(path: str | Path) -> RuntimeConfig:
+    """Read and validate a deployment TOML file. Raises UserInputError naming file and field."""
+    p = Path(path)
+    try:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UserInputError(f"{p}: config file not found") from None
+    except OSError as exc:
+        raise UserInputError(f"{p}: cannot read config: {exc.strerror}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise UserInputError(f"{p}: not valid TOML: {exc}") from None
+    return parse_config(raw, str(p))
+
+
+def parse_config(raw: dict[str, Any], source: str = "<config>") -> RuntimeConfig:
+    """Validate an already-parsed TOML document (see `load_config`)."""
+    cfg = _build(RuntimeConfig, raw, source, "", skip={"path"})
+    cfg = RuntimeConfig(**{f.name: getattr(cfg, f.name) for f in fields(cfg) if f.name != "path"},
+                        path=source)
+    _check(cfg, source)
+    return cfg
+
+
+def _build(cls: type[T], raw: Any, source: str, section: str, skip: set[str] | None = None) -> T:
+    where = f"{source}: [{section}]" if section else f"{source}:"
+    if not isinstance(raw, dict):
+        raise UserInputError(f"{where} must be a table")
+    known = [f.name for f in fields(cls) if f.name not in (skip or set())]  # type: ignore[arg-type]
+    unknown = sorted(set(raw) - set(known))
+    if unknown:
+        raise UserInputError(f"{where} unknown field {unknown[0]!r} (known: {', '.join(known)})")
+    values: dict[str, Any] = {}
+    defaults = cls()
+    for name in known:
+        if name not in raw:
+            continue
+        default = getattr(defaults, name)
+        sub = f"{section}.{name}" if section else name
+        if hasattr(default, "__dataclass_fields__"):
+            values[name] = _build(type(default), raw[name], source, sub)
+        else:
+            values[name] = _coerce(raw[name], default, f"{where} {name}" if section else f"{where} [{name}]",
+                                   variable_length=name in _VARIABLE_LENGTH)
+    return cls(**values)
+
+
+# list fields of any length (the others must have as many elements as their default)
+_VARIABLE_LENGTH = {"goals", "listen", "connect", "observation_features"}
+
+
+def _coerce(value: Any, default: Any, where: str, variable_length: bool = False) -> Any:
+    """Check `value` has the type of `default` (bool, int, float, str, tuples of those)."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise UserInputError(f"{where}: must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise UserInputError(f"{where}: must be an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise UserInputError(f"{where}: must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise UserInputError(f"{where}: must be finite, got {value!r}")
+        return float(value)
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise UserInputError(f"{where}: must be a string, got {value!r}")
+        return value
+    if isinstance(default, tuple):
+        if not isinstance(value, list):
+            raise UserInputError(f"{where}: must be a list, got {value!r}")
+        if default and not variable_length and len(value) != len(default):
+            raise UserInputError(f"{where}: must have {len(default)} elements, got {len(value)}")
+        example = default[0] if default else ""
+        return tuple(_coerce(v, example, f"{where}[{i}]") for i, v in enumerate(value))
+    raise AssertionError(f"unsupported config type at {where}")  # pragma: no cover
+
+
+def _check(cfg: RuntimeConfig, source: str) -> None:
+    def need(ok: bool, section: str, name: str, problem: str) -> None:
+        if not ok:
+            raise UserInputError(f"{source}: [{section}] {name}: {problem}, got {_get(cfg, section, name)!r}")
+
+    for section, obj in (("robot", cfg.robot), ("motion", cfg.motion), ("loop", cfg.loop)):
+        for f in fields(obj):
+            value = getattr(obj, f.name)
+            if isinstance(value, float):
+                need(value > 0, section, f.name, "must be > 0")
+    need(bool(cfg.robot.id) and all(c.isalnum() or c in "-_" for c in cfg.robot.id), "robot", "id",
+         "must be non-empty letters, digits, '-' or '_' (it is a zenoh key segment)")
+    need(cfg.loop.rate_hz <= 1000, "loop", "rate_hz", "must be ≤ 1000")
+    m = cfg.mission
+    need(m.cell_size_m > 0, "mission", "cell_size_m", "must be > 0")
+    need(m.max_duration_s > 0, "mission", "max_duration_s", "must be > 0")
+    need(len(m.goals) > 0, "mission", "goals", "needs at least one goal")
+    need(m.obstacle_source in OBSTACLE_SOURCES, "mission", "obstacle_source",
+         f"must be one of {', '.join(OBSTACLE_SOURCES)}")
+    need(m.moving_obstacles >= 0, "mission", "moving_obstacles", "must be ≥ 0")
+    need(cfg.policy.kind in POLICY_KINDS, "policy", "kind", f"must be one of {', '.join(POLICY_KINDS)}")
+    need(cfg.policy.kind != "onnx" or bool(cfg.policy.artifact), "policy", "artifact",
+         "is required when kind = \"onnx\"")
+    need(cfg.policy.observation_window >= 0, "policy", "observation_window", "must be ≥ 0")
+    for f in fields(cfg.ekf):
+        value = getattr(cfg.ekf, f.name)
+        if isinstance(value, float):
+            need(value >= 0, "ekf", f.name, "must be ≥ 0")
+    for f in fields(cfg.safety):
+        need(getattr(cfg.safety, f.name) > 0, "safety", f.name, "must be > 0")
+    need(cfg.safety.feedback_timeout_s >= 2.0 / cfg.loop.rate_hz, "safety", "feedback_timeout_s",
+         "must cover at least two loop periods")
+    need(cfg.driver.kind in DRIVER_KINDS, "driver", "kind", f"must be one of {', '.join(DRIVER_KINDS)}")
+    od, rc = cfg.driver.odrive, cfg.driver.roboclaw
+    need(all(s in (1, -1) for s in od.signs), "driver.odrive", "signs", "each must be 1 or -1")
+    need(all(s in (1, -1) for s in rc.signs), "driver.roboclaw", "signs", "each must be 1 or -1")
+    need(all(0 <= n < 64 for n in od.node_ids) and od.node_ids[0] != od.node_ids[1], "driver.odrive",
+         "node_ids", "must be two different ids in 0..63")
+    need(od.gear_ratio > 0, "driver.odrive", "gear_ratio", "must be > 0")
+    need(rc.gear_ratio > 0, "driver.roboclaw", "gear_ratio", "must be > 0")
+    need(rc.counts_per_rev > 0, "driver.roboclaw", "counts_per_rev", "must be > 0")
+    need(0x80 <= rc.address <= 0x87, "driver.roboclaw", "address", "must be in 0x80..0x87 (128..135)")
+    t = cfg.telemetry
+    need(t.mode in ("peer", "client", "router"), "telemetry", "mode", "must be peer, client or router")
+    need(t.queue_size > 0, "telemetry", "queue_size", "must be > 0")
+    for name in ("listen", "connect"):
+        for endpoint in getattr(t, name):
+            need(endpoint.startswith(("tcp/", "udp/", "unixsock-stream/")), "telemetry", name,
+                 "endpoints look like tcp/127.0.0.1:7447")
+
+
+def _get(cfg: RuntimeConfig, section: str, name: str) -> Any:
+    obj: Any = cfg
+    for part in section.split("."):
+        obj = getattr(obj, part)
+    return getattr(obj, name)

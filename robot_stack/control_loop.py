@@ -1,0 +1,294 @@
+"""The control loop: read wheels → EKF → navigator (observation, policy, primitive) → limiter →
+write wheel speeds → publish telemetry, at `rate_hz` on absolute deadlines.
+
+Timing (STYLE.md #7): tick k is due at t0 + k·T. The loop sleeps to the deadline through the
+injected `Clock`, measures the real period, and when a tick's work runs past the next deadline
+it counts an overrun and skips the missed deadlines (`deadline_misses`) instead of running
+ticks back to back to catch up: a late command is replaced by the next fresh one, never queued.
+
+Safety (STYLE.md #6): the wheels are stopped, and the loop returns a `LoopResult` naming the
+`StopCause`, on stale wheel feedback, a driver fault or timeout, non-finite values anywhere,
+an exception inside a tick, goal reached, the mission time limit, or `request_stop()` (e-stop,
+SIGINT/SIGTERM via the app's signal handlers). The stop is sent in a `finally`, so it also
+happens on KeyboardInterrupt. Telemetry is published through a non-blocking sink; a sink that
+raises is counted, never allowed to stall or stop the loop. The `cmd` record carries what was
+actually sent to the wheels (after the limiter), and zero after a stop.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from firmware_interface.types import DriverError, DriverFault, DriverTimeout, MotorDriver, WheelStates
+from robot_stack.clock import Clock
+from robot_stack.estimation.ekf import PoseEstimate, PoseEstimator
+from robot_stack.kinematics import DiffDriveGeometry
+from robot_stack.limits import SpeedLimiter
+from robot_stack.navigation.trajectory import RobotParams
+from robot_stack.navigator import BlockedAction, Decision, Navigator
+from robot_stack.safety import StopCause, all_finite, check_feedback
+from robot_stack.telemetry.records import (
+    ActionRecord,
+    CmdRecord,
+    DriverRecord,
+    EventRecord,
+    GroundTruthRecord,
+    LoopRecord,
+    ObjectivesRecord,
+    PoseRecord,
+    Record,
+    WheelsRecord,
+)
+from robot_stack.telemetry.sink import TelemetrySink
+
+log = logging.getLogger(__name__)
+
+GroundTruth = Callable[[], tuple[float, float, float]]
+
+
+@dataclass(frozen=True)
+class LoopSafety:
+    """Limits the loop enforces (s)."""
+
+    feedback_timeout_s: float = 0.1
+    max_duration_s: float = 300.0
+    max_decision_s: float = 30.0
+
+
+@dataclass
+class LoopTiming:
+    """Measured timing. periods_s/compute_s keep the last `window` ticks (for benches)."""
+
+    ticks: int = 0
+    overruns: int = 0
+    deadline_misses: int = 0
+    max_compute_s: float = 0.0
+    window: int = 100_000
+    periods_s: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
+    compute_s: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
+
+
+@dataclass(frozen=True)
+class LoopResult:
+    """How a run ended."""
+
+    cause: StopCause
+    reason: str
+    ticks: int
+    overruns: int
+    deadline_misses: int
+    duration_s: float
+    decisions: int
+    estimate: PoseEstimate | None
+    distance_m: float
+    energy: float
+    telemetry_errors: int
+
+
+class ControlLoop:
+    """One mission on one drive. Build it in the composition root (`robot_stack.app`); call
+    `run()` once, from the thread that owns the driver. `request_stop` may be called from any
+    thread or a signal handler. The driver must be open and enabled before `run()`."""
+
+    def __init__(self, *, driver: MotorDriver, estimator: PoseEstimator, navigator: Navigator,
+                 limiter: SpeedLimiter, clock: Clock, sink: TelemetrySink, rate_hz: float,
+                 safety: LoopSafety, geometry: DiffDriveGeometry, energy_params: RobotParams,
+                 gyro: Callable[[], float] | None = None, ground_truth: GroundTruth | None = None,
+                 objectives_every: int = 10, on_tick: Callable[[ControlLoop], None] | None = None) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f"rate_hz must be positive, got {rate_hz}")
+        self.driver = driver
+        self.estimator = estimator
+        self.navigator = navigator
+        self.limiter = limiter
+        self.clock = clock
+        self.sink = sink
+        self.period_s = 1.0 / rate_hz
+        self.safety = safety
+        self.geometry = geometry
+        self.energy_params = energy_params
+        self.gyro = gyro
+        self.ground_truth = ground_truth
+        self.objectives_every = max(1, objectives_every)
+        self.on_tick = on_tick
+        self.timing = LoopTiming()
+        self.telemetry_errors = 0
+        self.distance_m = 0.0
+        self.energy = 0.0
+        self.last_sent: tuple[float, float] = (0.0, 0.0)
+        self._stop_request: tuple[StopCause, str] | None = None
+        self._last_positions: tuple[float, float] | None = None
+        self._last_tick_s: float | None = None
+        self._last_decision_s = 0.0
+        self._t0 = 0.0
+        self._prev_v = self._prev_w = 0.0
+
+    def request_stop(self, cause: StopCause = StopCause.ESTOP, reason: str = "stop requested") -> None:
+        """Ask the loop to stop the wheels at the next tick. Safe from any thread or a signal
+        handler (one attribute store). The first request wins."""
+        if self._stop_request is None:
+            self._stop_request = (cause, reason)
+
+    # ------------------------------------------------------------------------------------------
+    def run(self) -> LoopResult:
+        """Run until a stop cause; always stops the wheels before returning (or re-raising a
+        KeyboardInterrupt/SystemExit, after the stop)."""
+        clock, timing = self.clock, self.timing
+        self._t0 = clock.now()
+        self._last_decision_s = self._t0
+        deadline = self._t0
+        cause, reason = StopCause.EXCEPTION, "loop did not start"
+        self._publish("event", EventRecord(self._t0, "armed", "control loop started"))
+        try:
+            while True:
+                clock.sleep_until(deadline)
+                start = clock.now()
+                if self._last_tick_s is not None:
+                    timing.periods_s.append(start - self._last_tick_s)
+                stop = self._stop_request or self._tick(start)
+                if stop is not None:
+                    cause, reason = stop
+                    break
+                timing.ticks += 1
+                end = clock.now()
+                compute = end - start
+                timing.compute_s.append(compute)
+                timing.max_compute_s = max(timing.max_compute_s, compute)
+                deadline += self.period_s
+                if end > deadline:
+                    # overrun: skip the deadlines already missed, never catch up
+                    missed = math.floor((end - deadline) / self.period_s) + 1
+                    timing.overruns += 1
+                    timing.deadline_misses += missed
+                    deadline += missed * self.period_s
+                period = start - self._last_tick_s if self._last_tick_s is not None else self.period_s
+                self._publish("loop", LoopRecord(start, timing.ticks, period, compute, timing.overruns,
+                                                 timing.deadline_misses, abs(period - self.period_s)))
+                self._last_tick_s = start
+                if self.on_tick is not None:
+                    self.on_tick(self)
+        except (KeyboardInterrupt, SystemExit) as exc:
+            cause, reason = StopCause.SIGNAL, type(exc).__name__
+            raise
+        finally:
+            self._halt(cause, reason)
+        return self._result(cause, reason)
+
+    # ------------------------------------------------------------------------------------------
+    def _tick(self, now: float) -> tuple[StopCause, str] | None:
+        """One tick's work; returns why to stop, or None to go on. Never raises (except
+        KeyboardInterrupt): every error is a stop cause."""
+        try:
+            return self._tick_inner(now)
+        except DriverFault as exc:
+            return StopCause.DRIVER_FAULT, f"driver fault: {exc}"
+        except DriverTimeout as exc:
+            return StopCause.DRIVER_TIMEOUT, f"driver timeout: {exc}"
+        except DriverError as exc:
+            return StopCause.DRIVER_FAULT, f"driver error: {exc}"
+        except BlockedAction as exc:
+            return StopCause.BLOCKED_ACTION, str(exc)
+        except Exception as exc:
+            log.exception("exception in control tick")
+            return StopCause.EXCEPTION, f"{type(exc).__name__}: {exc}"
+
+    def _tick_inner(self, now: float) -> tuple[StopCause, str] | None:
+        if now - self._t0 > self.safety.max_duration_s:
+            return StopCause.TIME_LIMIT, f"mission exceeded {self.safety.max_duration_s} s"
+        states = self.driver.read_wheel_states()
+        self._publish("wheels", WheelsRecord(now, states.positions_rad, states.velocities_rad_s,
+                                             states.stamp_s, states.faults))
+        bad = check_feedback(states, now, self.safety.feedback_timeout_s)
+        if bad is not None:
+            return bad
+        estimate = self._estimate(states, now)
+        pose = estimate.pose
+        if not all_finite((pose.x_m, pose.y_m, pose.yaw_rad, *estimate.covariance)):
+            return StopCause.NON_FINITE, f"non-finite pose estimate {estimate}"
+        cell = self.navigator.grid.world_to_cell(pose.x_m, pose.y_m)
+        self._publish("pose", PoseRecord(now, pose.x_m, pose.y_m, pose.yaw_rad, estimate.covariance, cell))
+        if self.ground_truth is not None:
+            gx, gy, gyaw = self.ground_truth()
+            self._publish("ground_truth", GroundTruthRecord(now, gx, gy, gyaw))
+
+        v, w, decision = self.navigator.step(pose, now)
+        if decision is not None:
+            self._on_decision(decision)
+        elif now - self._last_decision_s > self.safety.max_decision_s and not self.navigator.done:
+            return StopCause.DECISION_TIMEOUT, f"no decision for {now - self._last_decision_s:.1f} s"
+        if self.navigator.done:
+            return StopCause.GOAL_REACHED, f"reached {self.navigator.goals[-1]}"
+        if not all_finite((v, w)):
+            return StopCause.NON_FINITE, f"non-finite twist request ({v}, {w})"
+        dt = self.period_s
+        req_l, req_r = (v - w * self.geometry.wheel_separation_m / 2) / self.geometry.wheel_radius_m, \
+                       (v + w * self.geometry.wheel_separation_m / 2) / self.geometry.wheel_radius_m
+        left, right = self.limiter(v, w, dt)
+        self.driver.command_wheel_speeds(left, right)
+        self.last_sent = (left, right)
+        self._publish("cmd", CmdRecord(now, left, right, req_l, req_r,
+                                       abs(left - req_l) > 1e-9 or abs(right - req_r) > 1e-9))
+        self._account(dt)
+        if self.timing.ticks % self.objectives_every == 0:
+            self._publish("objectives", ObjectivesRecord(now, self.distance_m, self.energy, now - self._t0))
+        return None
+
+    def _estimate(self, states: WheelStates, now: float) -> PoseEstimate:
+        positions = states.positions_rad
+        if self._last_positions is not None and self._last_tick_s is not None:
+            dt = max(now - self._last_tick_s, 1e-6)
+            self.estimator.predict(positions[0] - self._last_positions[0],
+                                   positions[1] - self._last_positions[1], dt)
+            if self.gyro is not None:
+                self.estimator.update_gyro(self.gyro())
+        self._last_positions = positions
+        return self.estimator.estimate()
+
+    def _on_decision(self, decision: Decision) -> None:
+        self._last_decision_s = decision.t_s
+        self._publish("action", ActionRecord(decision.t_s, decision.action, decision.name, decision.q_values))
+
+    def _account(self, dt: float) -> None:
+        # objectives from what was commanded (the limiter's state), Eq. 8–10 with the rim term
+        v, w = self.limiter.last_v_m_s, self.limiter.last_w_rad_s
+        a, alpha = (v - self._prev_v) / dt, (w - self._prev_w) / dt
+        p = self.energy_params
+        self.energy += (p.energy_alpha * v * v + p.energy_beta * a * a
+                        + p.rim_factor * (p.energy_alpha * w * w + p.energy_beta * alpha * alpha)) * dt
+        self.distance_m += abs(v) * dt
+        self._prev_v, self._prev_w = v, w
+
+    def _halt(self, cause: StopCause, reason: str) -> None:
+        """Stop the wheels (never raises), then tell the world."""
+        self.driver.stop()
+        self.limiter.reset()
+        self.navigator.executor.abort()
+        self.last_sent = (0.0, 0.0)
+        now = self.clock.now()
+        self._publish("cmd", CmdRecord(now, 0.0, 0.0, 0.0, 0.0, True))
+        kind = "goal_reached" if cause is StopCause.GOAL_REACHED else (
+            "estop" if cause is StopCause.ESTOP else "fault" if cause in (
+                StopCause.DRIVER_FAULT, StopCause.DRIVER_TIMEOUT) else "stopped")
+        self._publish("event", EventRecord(now, kind, f"{cause.value}: {reason}"))
+        self._publish("driver", DriverRecord(now, "stopped", ()))
+        self._publish("objectives", ObjectivesRecord(now, self.distance_m, self.energy, now - self._t0))
+
+    def _publish(self, topic: str, record: Record) -> None:
+        try:
+            self.sink.publish(topic, record)
+        except Exception:  # a sink must never raise; if one does, count it and keep driving
+            self.telemetry_errors += 1
+
+    def _result(self, cause: StopCause, reason: str) -> LoopResult:
+        estimate = None
+        try:
+            estimate = self.estimator.estimate()
+        except Exception:
+            log.debug("no estimate at the end", exc_info=True)
+        return LoopResult(cause, reason, self.timing.ticks, self.timing.overruns, self.timing.deadline_misses,
+                          self.clock.now() - self._t0, self.navigator.decisions, estimate,
+                          self.distance_m, self.energy, self.telemetry_errors)

@@ -1,0 +1,206 @@
+r"""Extended Kalman filter for a differential-drive robot: wheel-odometry prediction, optional
+gyro update, optional absolute pose update, Mahalanobis gating, Joseph-form covariance update.
+
+State (SI units, world frame, REP-103)::
+
+    x = [x, y, ψ, ω, b]ᵀ     x, y  position (m)
+                             ψ     yaw (rad, counter-clockwise from +x, wrapped to (−π, π])
+                             ω     yaw rate over the last prediction step (rad/s)
+                             b     gyro bias (rad/s), a slow random walk
+
+Prediction (one control tick, input u = wheel contact-point increments Δs_l, Δs_r in metres =
+wheel radius × wheel angle increment; b = wheel separation, dt = tick length)::
+
+    Δs = (Δs_r + Δs_l)/2       Δψ = (Δs_r − Δs_l)/b       θ = ψ + Δψ/2   (midpoint heading)
+    x' = x + Δs cos θ          y' = y + Δs sin θ           ψ' = ψ + Δψ
+    ω' = Δψ / dt               b' = b
+
+Jacobians, F = ∂f/∂x and G = ∂f/∂u (so P' = F P Fᵀ + G M Gᵀ + Q_b)::
+
+        ⎡1 0 −Δs sin θ 0 0⎤            ⎡ cos θ/2 + Δs sin θ/(2b)   cos θ/2 − Δs sin θ/(2b) ⎤
+        ⎢0 1  Δs cos θ 0 0⎥            ⎢ sin θ/2 − Δs cos θ/(2b)   sin θ/2 + Δs cos θ/(2b) ⎥
+    F = ⎢0 0  1        0 0⎥        G = ⎢ −1/b                       1/b                     ⎥
+        ⎢0 0  0        0 0⎥            ⎢ −1/(b dt)                  1/(b dt)                ⎥
+        ⎣0 0  0        0 1⎦            ⎣ 0                          0                       ⎦
+
+(∂x'/∂Δs_l = ½cos θ + Δs·sin θ·½·(1/b) because ∂θ/∂Δs_l = −1/(2b), and so on.) The row of ω in
+F is zero: ω' is rebuilt from this step's wheel increments, so its variance (through G) and its
+covariance with ψ (ψ' and ω' share Δψ) say how wrong this step's heading change may be. That is
+what lets a gyro correct the heading when a wheel slips.
+
+Input noise M = diag(σ_l², σ_r²) with σ_i² = k·|Δs_i| + σ_0² (variance grows with distance, as
+for independent slip per metre; σ_0 covers encoder quantisation).
+
+Gyro update: z = ω + b + noise, H = [0 0 0 1 1]. Pose update: z = (x, y, ψ), H = [I₃ 0], with
+the yaw residual wrapped to (−π, π] so a measurement at +179° against an estimate at −179° is a
+2° correction, not 358°. Every update is gated: if the squared Mahalanobis distance yᵀS⁻¹y of
+the innovation exceeds the χ² threshold for its dimension, the measurement is rejected and
+counted. Updates use the Joseph form P = (I−KH)P(I−KH)ᵀ + KRKᵀ, which stays symmetric positive
+definite under rounding. filterpy 2.0's ExtendedKalmanFilter is the test oracle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_stack.kinematics import DiffDriveGeometry, Pose2D, wrap_angle
+
+FloatArray = NDArray[np.float64]
+
+# χ² quantiles at p = 0.999 for 1, 2, 3 degrees of freedom: outliers beyond these are rejected.
+CHI2_999 = {1: 10.828, 2: 13.816, 3: 16.266}
+
+
+@dataclass(frozen=True)
+class EkfNoise:
+    """Noise parameters of the filter (SI units)."""
+
+    wheel_var_per_m: float = 1e-4        # k: variance (m²) of a wheel's travel per metre travelled
+    wheel_floor_std_m: float = 1e-4      # σ_0: per-step std of a wheel's travel (quantisation)
+    gyro_std_rad_s: float = 0.01         # gyro white noise (std of one sample)
+    gyro_bias_walk_rad_s2: float = 1e-4  # gyro bias random walk (std growth per √s)
+    initial_pos_std_m: float = 0.01
+    initial_yaw_std_rad: float = 0.01
+    initial_bias_std_rad_s: float = 0.02
+    gate_probability: float = 0.999      # only 0.999 is tabulated (CHI2_999)
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be finite and ≥ 0, got {value}")
+        if self.gate_probability != 0.999:
+            raise ValueError("gate_probability: only 0.999 is supported")
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """The filter's estimate: pose, its 3×3 covariance over (x, y, ψ) row-major, yaw rate."""
+
+    pose: Pose2D
+    covariance: tuple[float, ...]
+    yaw_rate_rad_s: float
+    gyro_bias_rad_s: float
+
+
+class PoseEstimator(Protocol):
+    """The seam the control loop uses (DESIGN.md)."""
+
+    def predict(self, d_left_rad: float, d_right_rad: float, dt_s: float) -> bool:
+        """Propagate by one tick of wheel angle increments (rad) over dt_s (s). Returns False
+        if the increment was rejected as implausible. Raises ValueError on non-finite input."""
+        ...
+
+    def update_gyro(self, rate_rad_s: float) -> bool:
+        """Fuse one gyro yaw-rate sample (rad/s). Returns False if gated out."""
+        ...
+
+    def estimate(self) -> PoseEstimate: ...
+
+
+class WheelOdometryEkf:
+    """The EKF above. Not thread-safe; one instance per control loop.
+
+    `max_wheel_speed_rad_s` gates wheel increments: one implying a faster wheel than that
+    (an encoder glitch or a controller reset) is rejected, counted in `rejected_odometry`, and
+    replaced by no motion with inflated covariance.
+    """
+
+    def __init__(self, geometry: DiffDriveGeometry, noise: EkfNoise, start: Pose2D,
+                 max_wheel_speed_rad_s: float | None = None) -> None:
+        self.geometry = geometry
+        self.noise = noise
+        self.max_wheel_speed_rad_s = max_wheel_speed_rad_s
+        self.x: FloatArray = np.array([start.x_m, start.y_m, wrap_angle(start.yaw_rad), 0.0, 0.0])
+        self.P: FloatArray = np.diag([noise.initial_pos_std_m**2, noise.initial_pos_std_m**2,
+                                      noise.initial_yaw_std_rad**2, 0.0,
+                                      noise.initial_bias_std_rad_s**2])
+        self.rejected_odometry = 0
+        self.rejected_updates = 0
+        self.last_mahalanobis2 = 0.0
+
+    # --- prediction ---------------------------------------------------------------------
+    def predict(self, d_left_rad: float, d_right_rad: float, dt_s: float) -> bool:
+        if not (math.isfinite(d_left_rad) and math.isfinite(d_right_rad) and math.isfinite(dt_s)):
+            raise ValueError(f"non-finite odometry input ({d_left_rad}, {d_right_rad}, {dt_s})")
+        if dt_s <= 0:
+            raise ValueError(f"dt_s must be positive, got {dt_s}")
+        limit = self.max_wheel_speed_rad_s
+        accepted = limit is None or max(abs(d_left_rad), abs(d_right_rad)) <= limit * dt_s
+        if not accepted:
+            self.rejected_odometry += 1
+            d_left_rad = d_right_rad = 0.0
+        r, b = self.geometry.wheel_radius_m, self.geometry.wheel_separation_m
+        ds_l, ds_r = r * d_left_rad, r * d_right_rad
+        ds, dpsi = (ds_r + ds_l) / 2.0, (ds_r - ds_l) / b
+        psi = float(self.x[2])
+        theta = psi + dpsi / 2.0
+        c, s = math.cos(theta), math.sin(theta)
+
+        F = np.eye(5)
+        F[0, 2], F[1, 2], F[3, 3] = -ds * s, ds * c, 0.0
+        G = np.array([[c / 2 + ds * s / (2 * b), c / 2 - ds * s / (2 * b)],
+                      [s / 2 - ds * c / (2 * b), s / 2 + ds * c / (2 * b)],
+                      [-1 / b, 1 / b],
+                      [-1 / (b * dt_s), 1 / (b * dt_s)],
+                      [0.0, 0.0]])
+        n = self.noise
+        floor = n.wheel_floor_std_m**2
+        if not accepted:
+            # we do not know how the wheels moved in this step: assume up to the limit
+            floor += (r * (limit or 0.0) * dt_s) ** 2
+        M = np.diag([n.wheel_var_per_m * abs(ds_l) + floor, n.wheel_var_per_m * abs(ds_r) + floor])
+        Q = np.zeros((5, 5))
+        Q[4, 4] = n.gyro_bias_walk_rad_s2**2 * dt_s
+
+        self.x = np.array([self.x[0] + ds * c, self.x[1] + ds * s, wrap_angle(psi + dpsi),
+                           dpsi / dt_s, self.x[4]])
+        self.P = F @ self.P @ F.T + G @ M @ G.T + Q
+        self.P = (self.P + self.P.T) / 2.0
+        return accepted
+
+    # --- updates ------------------------------------------------------------------------
+    def update_gyro(self, rate_rad_s: float) -> bool:
+        """Fuse a gyro sample z = ω + b (rad/s), gated. Raises ValueError if non-finite."""
+        H = np.array([[0.0, 0.0, 0.0, 1.0, 1.0]])
+        R = np.array([[self.noise.gyro_std_rad_s**2]])
+        return self._update(np.array([rate_rad_s]), H @ self.x, H, R, yaw_row=None)
+
+    def update_pose(self, x_m: float, y_m: float, yaw_rad: float,
+                    covariance: FloatArray) -> bool:
+        """Fuse an absolute pose measurement (e.g. a localiser) with 3×3 covariance, gated."""
+        H = np.zeros((3, 5))
+        H[0, 0] = H[1, 1] = H[2, 2] = 1.0
+        return self._update(np.array([x_m, y_m, yaw_rad]), H @ self.x, H,
+                            np.asarray(covariance, dtype=float), yaw_row=2)
+
+    def _update(self, z: FloatArray, hx: FloatArray, H: FloatArray, R: FloatArray,
+                yaw_row: int | None) -> bool:
+        if not (np.all(np.isfinite(z)) and np.all(np.isfinite(R))):
+            raise ValueError(f"non-finite measurement {z}")
+        y = z - hx
+        if yaw_row is not None:
+            y[yaw_row] = wrap_angle(float(y[yaw_row]))
+        S = H @ self.P @ H.T + R
+        S_inv = np.linalg.inv(S)
+        d2 = float(y @ S_inv @ y)
+        self.last_mahalanobis2 = d2
+        if d2 > CHI2_999[len(z)]:
+            self.rejected_updates += 1
+            return False
+        K = self.P @ H.T @ S_inv
+        self.x = self.x + K @ y
+        self.x[2] = wrap_angle(float(self.x[2]))
+        I_KH = np.eye(5) - K @ H
+        self.P = I_KH @ self.P @ I_KH.T + K @ R @ K.T
+        return True
+
+    # --- output -------------------------------------------------------------------------
+    def estimate(self) -> PoseEstimate:
+        cov = tuple(float(v) for v in self.P[:3, :3].ravel())
+        return PoseEstimate(Pose2D(float(self.x[0]), float(self.x[1]), float(self.x[2])), cov,
+                            float(self.x[3]), float(self.x[4]))

@@ -1,0 +1,92 @@
+"""The last step before a wheel command: a pure speed and acceleration limiter (STYLE.md #6).
+
+Limits the body twist (v, ω) to speed and acceleration bounds, then scales both wheel speeds
+together (keeping the path curvature) if either exceeds the wheel speed bound. Non-finite input
+is rejected with `ValueError`: a NaN must stop the robot, not be clamped into a plausible number.
+No jerk limit: the drive's own VEL_RAMP / acceleration command smooths further.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from robot_stack.kinematics import DiffDriveGeometry, inverse
+
+
+@dataclass(frozen=True)
+class TwistLimits:
+    """Bounds for the commanded body twist and wheel speeds (all positive, finite)."""
+
+    max_linear_speed_m_s: float
+    max_angular_speed_rad_s: float
+    max_linear_accel_m_s2: float
+    max_angular_accel_rad_s2: float
+    max_wheel_speed_rad_s: float
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value}")
+
+
+def _clamp(value: float, bound: float) -> float:
+    return max(-bound, min(bound, value))
+
+
+def limit_twist(limits: TwistLimits, v_m_s: float, w_rad_s: float, last_v_m_s: float,
+                last_w_rad_s: float, dt_s: float) -> tuple[float, float]:
+    """Clamp (v, ω) to the speed bounds, then to what the acceleration bounds allow from the
+    last command within `dt_s` seconds. Raises ValueError on non-finite input or dt_s ≤ 0."""
+    values = (v_m_s, w_rad_s, last_v_m_s, last_w_rad_s, dt_s)
+    if not all(math.isfinite(x) for x in values):
+        raise ValueError(f"non-finite twist input {values}")
+    if dt_s <= 0:
+        raise ValueError(f"dt_s must be positive, got {dt_s}")
+    v = _clamp(v_m_s, limits.max_linear_speed_m_s)
+    w = _clamp(w_rad_s, limits.max_angular_speed_rad_s)
+    dv = limits.max_linear_accel_m_s2 * dt_s
+    dw = limits.max_angular_accel_rad_s2 * dt_s
+    v = last_v_m_s + _clamp(v - last_v_m_s, dv)
+    w = last_w_rad_s + _clamp(w - last_w_rad_s, dw)
+    return v, w
+
+
+def wheel_speeds(geometry: DiffDriveGeometry, limits: TwistLimits, v_m_s: float,
+                 w_rad_s: float) -> tuple[float, float]:
+    """Inverse kinematics, then scale both wheels by one factor if either exceeds the wheel
+    bound (keeps the curvature v/ω). Raises ValueError on non-finite input."""
+    if not (math.isfinite(v_m_s) and math.isfinite(w_rad_s)):
+        raise ValueError(f"non-finite twist ({v_m_s}, {w_rad_s})")
+    left, right = inverse(geometry, v_m_s, w_rad_s)
+    peak = max(abs(left), abs(right))
+    if peak > limits.max_wheel_speed_rad_s:
+        scale = limits.max_wheel_speed_rad_s / peak
+        left, right = left * scale, right * scale
+    return left, right
+
+
+class SpeedLimiter:
+    """Stateful wrapper: remembers the last twist actually commanded.
+
+    `reset()` after a stop so the next start ramps up from zero rather than from the last speed.
+    """
+
+    def __init__(self, geometry: DiffDriveGeometry, limits: TwistLimits) -> None:
+        self.geometry = geometry
+        self.limits = limits
+        self.last_v_m_s = 0.0
+        self.last_w_rad_s = 0.0
+
+    def __call__(self, v_m_s: float, w_rad_s: float, dt_s: float) -> tuple[float, float]:
+        """Limited wheel speeds (left, right) rad/s for the requested twist. Raises ValueError."""
+        v, w = limit_twist(self.limits, v_m_s, w_rad_s, self.last_v_m_s, self.last_w_rad_s, dt_s)
+        left, right = wheel_speeds(self.geometry, self.limits, v, w)
+        # remember what the wheels will really do after wheel-speed scaling
+        r, b = self.geometry.wheel_radius_m, self.geometry.wheel_separation_m
+        self.last_v_m_s, self.last_w_rad_s = r * (left + right) / 2.0, r * (right - left) / b
+        return left, right
+
+    def reset(self) -> None:
+        self.last_v_m_s = 0.0
+        self.last_w_rad_s = 0.0

@@ -1,0 +1,143 @@
+"""The mission: from the pose estimate to a (v, ω) set-point, one control tick at a time.
+
+On each cell arrival (see `primitives`), the navigator builds the observation with the training
+encoder from the estimated cell and heading, the static map and the moving-obstacle feed, asks
+the policy for an action, and hands it to the motion executor. Goals are visited in order; at
+the last one the robot comes to rest at the cell centre and `done` becomes True.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_stack.kinematics import Pose2D
+from robot_stack.navigation.actions import MotionPrimitive
+from robot_stack.navigation.grid import Cell, GridMap
+from robot_stack.navigation.observation import encode
+from robot_stack.policy import Observation, Policy
+from robot_stack.primitives import MotionExecutor
+
+
+class BlockedAction(RuntimeError):
+    """The policy chose to drive into a cell of the static map that is blocked or outside it."""
+
+
+class ObstacleFeed(Protocol):
+    """Where moving obstacles are. `step` advances a simulated feed by one decision (the
+    training environment steps movers in lockstep with the robot); a live feed ignores it."""
+
+    def cells(self) -> tuple[Cell, ...]: ...
+
+    def step(self, robot_cell: Cell) -> None: ...
+
+
+class NoObstacles:
+    """A static world."""
+
+    def cells(self) -> tuple[Cell, ...]:
+        return ()
+
+    def step(self, robot_cell: Cell) -> None:
+        return None
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One policy decision, for telemetry and the mission log."""
+
+    t_s: float
+    cell: Cell
+    heading: int
+    action: int
+    name: str
+    q_values: tuple[float, ...]
+    target: Cell
+
+
+def geodesic_connectivity(action_set_name: str) -> int:
+    """The connectivity the training environment uses for the geodesic hints."""
+    return 8 if action_set_name == "grid8" else 4
+
+
+class Navigator:
+    """Goals in order, decisions on arrival, motion from the executor (not thread-safe)."""
+
+    def __init__(self, grid: GridMap, goals: Sequence[Cell], policy: Policy, executor: MotionExecutor,
+                 obstacles: ObstacleFeed | None = None) -> None:
+        from robot_stack.navigation.planners import geodesic_distance
+
+        if not goals:
+            raise ValueError("a mission needs at least one goal")
+        self.grid = grid
+        self.goals = list(goals)
+        self.policy = policy
+        self.executor = executor
+        self.obstacles = obstacles or NoObstacles()
+        self.goal_index = 0
+        self.decisions = 0
+        self.waits = 0
+        self.history: list[Decision] = []
+        spec = policy.spec
+        self._occupied = np.asarray(grid.occupied)
+        self._geodesic: list[NDArray[np.float64] | None] = [
+            geodesic_distance(grid, g, geodesic_connectivity(spec.action_set.name))
+            if "geodesic" in spec.observation.features else None for g in self.goals]
+
+    @property
+    def goal(self) -> Cell:
+        return self.goals[min(self.goal_index, len(self.goals) - 1)]
+
+    @property
+    def done(self) -> bool:
+        """Every goal reached and the robot at rest in the last one."""
+        return self.goal_index >= len(self.goals) and self.executor.finished
+
+    def observe(self, cell: Cell, heading: int) -> Observation:
+        """The policy input for the robot at (cell, heading), with the current movers."""
+        movers = self.obstacles.cells()
+        spec = self.policy.spec.observation
+        mover_array = np.asarray(movers, dtype=np.int64).reshape(1, -1, 2)
+        vector = encode(spec, self._occupied, np.array([cell]), np.array([self.goal]), np.array([heading]),
+                        movers=mover_array, geodesic=self._geodesic[self.goal_index])[0]
+        return Observation(vector, cell, heading, self.goal, tuple(movers))
+
+    def step(self, pose: Pose2D, t_s: float) -> tuple[float, float, Decision | None]:
+        """(v m/s, ω rad/s, the decision taken this tick or None). Raises BlockedAction."""
+        decision = None
+        if self.executor.needs_decision(pose, t_s):
+            cell, heading = self.executor.nominal_state(pose)
+            while self.goal_index < len(self.goals) and cell == self.goals[self.goal_index]:
+                self.goal_index += 1
+            if self.goal_index >= len(self.goals):
+                self.executor.finish()
+            else:
+                decision = self._decide(cell, heading, pose, t_s)
+        v, w = self.executor.command(pose, t_s)
+        return v, w, decision
+
+    def _decide(self, cell: Cell, heading: int, pose: Pose2D, t_s: float) -> Decision:
+        self.obstacles.step(cell)
+        obs = self.observe(cell, heading)
+        action = self.policy.act(obs)
+        action_set = self.policy.spec.action_set
+        if not 0 <= action < action_set.n:
+            raise ValueError(f"policy returned action {action}, outside 0..{action_set.n - 1}")
+        primitive = action_set.primitives[action]
+        if self.executor.target_of(primitive, pose) in obs.movers:
+            # a mover stands in the target cell: wait one step instead of driving into it
+            primitive = MotionPrimitive("stay")
+            self.waits += 1
+        try:
+            target = self.executor.begin(primitive, pose, t_s)
+        except ValueError as exc:
+            raise BlockedAction(f"{action_set.names[action]}: {exc}") from None
+        self.decisions += 1
+        decision = Decision(t_s, cell, heading, action, action_set.names[action], self.policy.last_q_values,
+                            target)
+        self.history.append(decision)
+        return decision

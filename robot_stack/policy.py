@@ -1,0 +1,243 @@
+"""Policies the runtime can arm: the exported ONNX network, or a planner for comparison.
+
+Every policy implements the `Policy` Protocol: `act(observation) -> action index` and `spec`
+(observation layout and action set). The ONNX policy reads `observation.vector` (built by the
+training encoder, `robot_stack.navigation.observation.encode`); planner-backed policies read the
+structured part (cell, heading, goal, movers) and answer with the action of the same action set
+that follows their plan, so the loop, the primitives and the safety checks are the same for all.
+
+`OnnxPolicy` refuses to arm (raises `PolicyMismatch`, a `UserInputError`) when the manifest's
+sha256 does not match `policy.onnx`, when its observation spec or action set differs from what
+the deployment config asks for, or when a golden vector gives a different action.
+onnxruntime runs with one intra-op thread and spinning disabled (a control loop shares its
+core; a spinning pool would steal it). Importing this module does not import onnxruntime.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_stack.errors import UserInputError
+from robot_stack.navigation.actions import HEADING_DELTAS, ActionSet
+from robot_stack.navigation.grid import Cell, GridMap
+from robot_stack.navigation.observation import ObservationSpec
+
+if TYPE_CHECKING:
+    import onnxruntime
+
+
+class PolicyMismatch(UserInputError):
+    """The artifact does not match the deployment (hash, observation spec, action set, golden)."""
+
+
+@dataclass(frozen=True)
+class PolicySpec:
+    """What a policy consumes and produces."""
+
+    observation: ObservationSpec
+    action_set: ActionSet
+    name: str = ""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """One decision's input: the encoded vector (float32, spec.size) and what it was built from.
+
+    cell/goal: (x, y) cells; heading: index 0..7 (yaw = h·45°); movers: moving obstacle cells.
+    """
+
+    vector: NDArray[np.float32]
+    cell: Cell
+    heading: int
+    goal: Cell
+    movers: tuple[Cell, ...] = ()
+
+
+class Policy(Protocol):
+    """Chooses an action for an observation. `act` must not block for long (one decision is
+    microseconds for the ONNX network, milliseconds for a replan); it raises on broken input."""
+
+    @property
+    def spec(self) -> PolicySpec: ...
+
+    def act(self, observation: Observation) -> int:
+        """Index into `spec.action_set` for this observation."""
+        ...
+
+    @property
+    def last_q_values(self) -> tuple[float, ...]:
+        """Q-values of the last decision (empty for planner-backed policies)."""
+        ...
+
+
+# ---------------------------------------------------------------------------------------------
+# ONNX
+
+def make_session(onnx_path: Path) -> onnxruntime.InferenceSession:
+    """An onnxruntime CPU session for a control loop: 1 intra-op and 1 inter-op thread, no
+    spinning, sequential execution. Raises PolicyMismatch if the file does not load."""
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = 1
+    opts.inter_op_num_threads = 1
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    opts.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    opts.log_severity_level = 3
+    try:
+        return ort.InferenceSession(str(onnx_path), sess_options=opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises its own exception types for bad models
+        raise PolicyMismatch(f"{onnx_path}: onnxruntime cannot load the model: {exc}") from None
+
+
+class OnnxPolicy:
+    """The exported network, run by onnxruntime. Build it with `load_onnx_policy`."""
+
+    def __init__(self, session: onnxruntime.InferenceSession, spec: PolicySpec) -> None:
+        self._session = session
+        self._spec = spec
+        self._input = session.get_inputs()[0].name
+        self._output = session.get_outputs()[0].name
+        self._q: tuple[float, ...] = ()
+        self._batch = np.zeros((1, spec.observation.size), dtype=np.float32)
+
+    @property
+    def spec(self) -> PolicySpec:
+        return self._spec
+
+    @property
+    def last_q_values(self) -> tuple[float, ...]:
+        return self._q
+
+    def q_values(self, vector: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Raw network output (Q-values) for one observation vector."""
+        self._batch[0] = vector
+        out = self._session.run([self._output], {self._input: self._batch})[0]
+        return np.asarray(out, dtype=np.float32).reshape(-1)
+
+    def act(self, observation: Observation) -> int:
+        q = self.q_values(observation.vector)
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"policy produced non-finite Q-values {q.tolist()}")
+        self._q = tuple(float(v) for v in q)
+        return int(np.argmax(q))
+
+
+def check_golden(policy: OnnxPolicy, golden: Sequence[dict[str, Any]], source: str,
+                 atol: float = 1e-4) -> None:
+    """Run the manifest's golden vectors: each {"observation": [...], "action": i,
+    optionally "q_values": [...]} must give the same action (and Q-values within atol)."""
+    if not golden:
+        raise PolicyMismatch(f"{source}: the manifest has no golden vectors to self-check with")
+    for i, case in enumerate(golden):
+        obs = np.asarray(case["observation"], dtype=np.float32)
+        if obs.shape != (policy.spec.observation.size,):
+            raise PolicyMismatch(f"{source}: golden vector {i} has {obs.size} values, "
+                                 f"the observation spec has {policy.spec.observation.size}")
+        q = policy.q_values(obs)
+        if int(np.argmax(q)) != int(case["action"]):
+            raise PolicyMismatch(f"{source}: golden vector {i}: the network chose action "
+                                 f"{int(np.argmax(q))}, the manifest says {case['action']}")
+        expected = case.get("q_values")
+        if expected is not None and not np.allclose(q, np.asarray(expected, dtype=np.float32), atol=atol):
+            raise PolicyMismatch(f"{source}: golden vector {i}: Q-values differ from the manifest by "
+                                 f"{float(np.max(np.abs(q - np.asarray(expected)))):.3g}")
+
+
+# ---------------------------------------------------------------------------------------------
+# planner-backed policies
+
+def action_towards(action_set: ActionSet, cell: Cell, heading: int, nxt: Cell) -> int:
+    """The action of `action_set` that makes progress from (cell, heading) to the neighbour
+    `nxt`: the matching move (grid sets), or forward / the shorter turn (diffdrive)."""
+    delta = (nxt[0] - cell[0], nxt[1] - cell[1])
+    want = next((h for h in range(8) if tuple(int(v) for v in HEADING_DELTAS[h]) == delta), None)
+    if want is None:
+        raise ValueError(f"{nxt} is not a neighbour of {cell}")
+    for i, p in enumerate(action_set.primitives):
+        if p.kind == "move" and p.heading == want:
+            return i
+    if action_set.holonomic:
+        raise ValueError(f"action set {action_set.name} has no move towards heading {want}")
+    turn = (want - heading) % 8
+    kind, steps = ("forward", 0) if turn == 0 else ("rotate", 2 if turn <= 4 else -2)
+    for i, p in enumerate(action_set.primitives):
+        if p.kind == kind and (kind == "forward" or p.turn_steps == steps):
+            return i
+    raise ValueError(f"action set {action_set.name} cannot turn by {steps * 45}°")
+
+
+@dataclass
+class PlannerPolicy:
+    """A* or the heading lattice as a policy: plans on the static map plus the movers it is
+    shown, follows the plan, and replans when the robot is off it or the next cell is taken.
+
+    planner: "astar" or "lattice". Planning runs at a decision (a cell arrival), not every tick.
+    """
+
+    grid: GridMap
+    action_set: ActionSet
+    observation_spec: ObservationSpec
+    planner: str = "astar"
+    replans: int = 0
+    _path: list[Cell] = field(default_factory=list)
+    _goal: Cell | None = None
+
+    def __post_init__(self) -> None:
+        if self.planner not in ("astar", "lattice"):
+            raise UserInputError(f"unknown planner {self.planner!r} (known: astar, lattice)")
+
+    @property
+    def spec(self) -> PolicySpec:
+        return PolicySpec(self.observation_spec, self.action_set, f"planner:{self.planner}")
+
+    @property
+    def last_q_values(self) -> tuple[float, ...]:
+        return ()
+
+    @property
+    def connectivity(self) -> int:
+        return 8 if any(p.kind == "move" and p.heading % 2 for p in self.action_set.primitives) else 4
+
+    def plan(self, start: Cell, heading: int, goal: Cell, movers: Sequence[Cell] = ()) -> list[Cell]:
+        """Cells from start to goal (inclusive) avoiding `movers`; empty when unreachable."""
+        from robot_stack.navigation.planners import astar, lattice_plan
+
+        grid = self.grid
+        if movers:
+            occ = np.array(grid.occupied)
+            for x, y in movers:
+                if grid.in_bounds((x, y)) and (x, y) not in (start, goal):
+                    occ[y, x] = True
+            grid = GridMap(occ, grid.cell_size_m, grid.origin_xy_m)
+        if self.planner == "astar":
+            result = astar(grid, start, goal, connectivity=self.connectivity)
+            return list(result.path) if result.found else []
+        lat = lattice_plan(grid, start, goal, start_heading_rad=heading * np.pi / 4.0,
+                           connectivity=self.connectivity)
+        return list(lat.path) if lat.found else []
+
+    def act(self, observation: Observation) -> int:
+        cell, goal, movers = observation.cell, observation.goal, set(observation.movers)
+        on_plan = goal == self._goal and cell in self._path
+        if on_plan:
+            self._path = self._path[self._path.index(cell):]
+        if not on_plan or len(self._path) < 2 or self._path[1] in movers:
+            self._path = self.plan(cell, observation.heading, goal, sorted(movers))
+            self._goal = goal
+            self.replans += 1
+        if len(self._path) < 2:
+            # goal unreachable right now (movers in the way): wait if the set allows it
+            for i, p in enumerate(self.action_set.primitives):
+                if p.kind == "stay":
+                    return i
+            raise ValueError(f"no path from {cell} to {goal} and action set "
+                             f"{self.action_set.name} cannot wait")
+        return action_towards(self.action_set, cell, observation.heading, self._path[1])
