@@ -94,7 +94,11 @@ class MovingObstaclesBatch:
 
     def step(self, robot_cells: NDArray[np.int64], rng: np.random.Generator) -> None:
         """Advance every mover one step; robot_cells: (N, 2) or (N, R, 2) cells to stay off."""
+        w = self.width
         robots = np.asarray(robot_cells, dtype=np.int64).reshape(self.n_envs, -1, 2)
+        robot_flat = robots[..., 1] * w + robots[..., 0]
+        clear_flat = self.keep_clear[..., 1] * w + self.keep_clear[..., 0]
+        static_flat = self.static.reshape(self.n_envs, -1)
         n, k = self.n_envs, self.count
         moves = rng.random((n, k)) < self.move_prob
         choice = rng.integers(0, len(self.deltas), size=(n, k))
@@ -103,19 +107,22 @@ class MovingObstaclesBatch:
             cur = self.positions[:, i]
             d = self.deltas[choice[:, i]]
             cand = cur + d
-            ok = moves[:, i] & (cand[:, 0] >= 0) & (cand[:, 0] < self.width) & (cand[:, 1] >= 0) & (
+            ok = moves[:, i] & (cand[:, 0] >= 0) & (cand[:, 0] < w) & (cand[:, 1] >= 0) & (
                 cand[:, 1] < self.height)
-            cx, cy = np.clip(cand[:, 0], 0, self.width - 1), np.clip(cand[:, 1], 0, self.height - 1)
-            ok &= ~self.static[env, cy, cx]
+            cx, cy = np.clip(cand[:, 0], 0, w - 1), np.clip(cand[:, 1], 0, self.height - 1)
+            flat = cy * w + cx
+            ok &= ~static_flat[env, flat]
             diagonal = (d[:, 0] != 0) & (d[:, 1] != 0)
             if diagonal.any():  # no corner cutting: both orthogonal neighbours must be free
-                ok &= ~diagonal | (~self.static[env, cur[:, 1], cx] & ~self.static[env, cy, cur[:, 0]])
-            ok &= ~np.any(np.all(robots == cand[:, None, :], axis=2), axis=1)
-            if self.keep_clear.shape[1]:
-                ok &= ~np.any(np.all(self.keep_clear == cand[:, None, :], axis=2), axis=1)
+                side_x, side_y = static_flat[env, cur[:, 1] * w + cx], static_flat[env, cy * w + cur[:, 0]]
+                ok &= ~diagonal | (~side_x & ~side_y)
+            ok &= ~(robot_flat == flat[:, None]).any(axis=1)
+            if clear_flat.shape[1]:
+                ok &= ~(clear_flat == flat[:, None]).any(axis=1)
             if self.avoid_each_other and k > 1:
-                others = np.delete(self.positions, i, axis=1)
-                ok &= ~np.any(np.all(others == cand[:, None, :], axis=2), axis=1)
+                # Mover i's own cell never equals its candidate (every delta is non-zero).
+                mover_flat = self.positions[..., 1] * w + self.positions[..., 0]
+                ok &= ~(mover_flat == flat[:, None]).any(axis=1)
             self.positions[ok, i] = cand[ok]
 
     def occupancy(self) -> NDArray[np.bool_]:
