@@ -82,7 +82,9 @@ class SlcanAdapter:
         self._write_lock = threading.Lock()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
-        self._wake_r, self._wake_w = os.pipe()
+        wake_r, wake_w = os.pipe()
+        self._wake_r: int | None = wake_r
+        self._wake_w: int | None = wake_w
         self._master: int | None = None
         self._slave: int | None = None
         self._listener: socket.socket | None = None
@@ -97,8 +99,8 @@ class SlcanAdapter:
             self._listener = socket.create_server(("127.0.0.1", port))
             self.url = f"socket://127.0.0.1:{self._listener.getsockname()[1]}"
         else:
-            os.close(self._wake_r)
-            os.close(self._wake_w)
+            os.close(wake_r)
+            os.close(wake_w)
             raise ValueError(f"slcan link must be 'pty' or 'tcp:PORT', got {link!r}")
 
     # --- lifecycle ---
@@ -114,8 +116,9 @@ class SlcanAdapter:
     def stop(self) -> None:
         """Join the threads and close every fd and socket. Idempotent; the bus stays open."""
         self._stop.set()
-        with contextlib.suppress(OSError):
-            os.write(self._wake_w, b"x")
+        if self._wake_w is not None:
+            with contextlib.suppress(OSError):
+                os.write(self._wake_w, b"x")
         for t in self._threads:
             t.join(timeout=2.0)
         self._threads = []
@@ -145,7 +148,8 @@ class SlcanAdapter:
             source = self._master if self._master is not None else (self._client or self._listener)
             if source is None:
                 return
-            ready, _, _ = select.select([source, self._wake_r], [], [], 0.5)
+            ready, _, _ = select.select([source, self._wake_r] if self._wake_r is not None else [source],
+                                        [], [], 0.5)
             if self._stop.is_set():
                 return
             if not ready:

@@ -1,0 +1,166 @@
+"""CANSimple codec: golden bytes from REFERENCE.md's layouts, the vendor DBC as an oracle, and
+fuzzing (any bytes decode to a message or raise ProtocolError, nothing else)."""
+
+from __future__ import annotations
+
+import math
+import struct
+from pathlib import Path
+
+import cantools
+import odrive_can
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from firmware_interface.odrive import codec
+from firmware_interface.odrive.codec import Cmd
+from firmware_interface.types import ProtocolError
+
+DBC_PATH = Path(odrive_can.__file__).parent / "dbc" / "odrive-cansimple-0.6.10.dbc"
+
+# (node, message, arbitration id, data) worked out by hand from the layouts in REFERENCE.md:
+# id = node << 5 | cmd, little-endian, float32 (1.0 = 0x3F800000, -2.5 = 0xC0200000, ...).
+GOLDEN = [
+    (0, codec.Heartbeat(0x01000000, 8, 0, True), 0x001, "0000000108000100"),
+    (1, codec.Estop(), 0x022, ""),
+    (0, codec.GetError(0x200, 0x1000), 0x003, "0002000000100000"),
+    (1, codec.SetAxisState(8), 0x027, "0800000000000000"),
+    (0, codec.EncoderEstimates(1.0, -2.5), 0x009, "0000803f000020c0"),
+    (0, codec.SetControllerMode(2, 2), 0x00B, "0200000002000000"),
+    (1, codec.SetInputVel(1.5, 0.0), 0x02D, "0000c03f00000000"),
+    (0, codec.SetLimits(10.0, 5.0), 0x00F, "000020410000a040"),
+    (0, codec.ClearErrors(0), 0x018, "00"),
+    (1, codec.BusVoltageCurrent(24.0, 0.5), 0x037, "0000c0410000003f"),
+    (0, codec.Reboot(0), 0x016, "00"),
+    (63, codec.SetAxisState(1), 0x7E7, "0100000000000000"),
+]
+
+
+@pytest.mark.parametrize(("node", "msg", "arb_id", "hex_data"), GOLDEN, ids=lambda v: type(v).__name__)
+def test_golden_bytes_both_directions(node: int, msg: codec.Message, arb_id: int, hex_data: str) -> None:
+    frame = codec.encode(node, msg)
+    assert frame.arbitration_id == arb_id
+    assert frame.data.hex() == hex_data
+    assert codec.decode(arb_id, bytes.fromhex(hex_data)) == (node, msg)
+
+
+def test_every_command_has_a_golden_case() -> None:
+    assert {codec.split_id(arb)[1] for _, _, arb, _ in GOLDEN} == set(Cmd)
+
+
+@pytest.fixture(scope="module")
+def dbc() -> cantools.database.can.Database:
+    db = cantools.database.load_file(str(DBC_PATH))
+    assert isinstance(db, cantools.database.can.Database)
+    return db
+
+
+def dbc_decode(db: cantools.database.can.Database, arb_id: int, data: bytes) -> dict[str, float]:
+    """Decode with the DBC; it names nodes 0–7 only, so other nodes go through node 0's entry."""
+    message = db.get_message_by_frame_id(arb_id if arb_id >> 5 <= 7 else arb_id & 0x1F)
+    decoded = message.decode(data.ljust(message.length, b"\x00"), decode_choices=False, scaling=False)
+    return {k: float(v) for k, v in decoded.items()}  # type: ignore[arg-type]
+
+
+# our field name -> the DBC's signal name
+DBC_FIELDS = {
+    "axis_error": "Axis_Error", "axis_state": "Axis_State", "procedure_result": "Procedure_Result",
+    "trajectory_done": "Trajectory_Done_Flag", "active_errors": "Active_Errors",
+    "disarm_reason": "Disarm_Reason", "requested_state": "Axis_Requested_State",
+    "pos_rev": "Pos_Estimate", "vel_rev_s": "Vel_Estimate", "control_mode": "Control_Mode",
+    "input_mode": "Input_Mode", "torque_ff_nm": "Input_Torque_FF", "vel_limit_rev_s": "Velocity_Limit",
+    "current_limit_a": "Current_Limit", "identify": "Identify", "voltage_v": "Bus_Voltage",
+    "current_a": "Bus_Current", "action": "Action",
+}
+
+
+def assert_matches_dbc(db: cantools.database.can.Database, arb_id: int, data: bytes,
+                       msg: codec.Message) -> None:
+    expected = dbc_decode(db, arb_id, data)
+    ours = {DBC_FIELDS[k]: float(v) for k, v in vars(msg).items()}
+    if isinstance(msg, codec.SetInputVel):  # the DBC calls the set-point Input_Vel
+        ours["Input_Vel"] = ours.pop("Vel_Estimate")
+    assert ours == expected
+
+
+@pytest.mark.parametrize(("node", "msg", "arb_id", "hex_data"), GOLDEN, ids=lambda v: type(v).__name__)
+def test_golden_frames_agree_with_vendor_dbc(dbc: cantools.database.can.Database, node: int,
+                                             msg: codec.Message, arb_id: int, hex_data: str) -> None:
+    assert_matches_dbc(dbc, arb_id, bytes.fromhex(hex_data), msg)
+    message = dbc.get_message_by_frame_id(arb_id if node <= 7 else arb_id & 0x1F)
+    assert len(codec.encode(node, msg).data) == message.length
+
+
+def test_axis_error_names() -> None:
+    assert codec.decode_axis_error(0) == ()
+    assert codec.decode_axis_error(0x01000000 | 0x200) == ("DC_BUS_UNDER_VOLTAGE", "WATCHDOG_TIMER_EXPIRED")
+    assert codec.decode_axis_error(0x80) == ("UNKNOWN_0x00000080",)
+    names = ("MISSING_INPUT", "CURRENT_LIMIT_VIOLATION", "ESTOP_REQUESTED")
+    assert codec.decode_axis_error(codec.encode_axis_error(names)) == names
+    assert codec.encode_axis_error(names) == 0x40 | 0x1000 | 0x02000000
+
+
+def test_axis_error_names_match_dbc_value_table(dbc: cantools.database.can.Database) -> None:
+    choices = dbc.get_message_by_frame_id(1).get_signal_by_name("Axis_Error").choices
+    assert choices is not None
+    table = {int(k): str(v) for k, v in choices.items() if int(k)}
+    assert table == codec.AXIS_ERROR_BITS
+
+
+def test_rtr_request_and_decode() -> None:
+    frame = codec.encode_request(1, Cmd.GET_ENCODER_ESTIMATES)
+    assert (frame.arbitration_id, frame.is_remote, frame.data) == (0x029, True, b"")
+    assert codec.decode_request(0x029) == (1, Cmd.GET_ENCODER_ESTIMATES)
+    with pytest.raises(ProtocolError):
+        codec.decode_request(0x025)  # cmd 0x05 is not one we speak
+
+
+@pytest.mark.parametrize(("arb_id", "data"), [
+    (0x009, b"\x00" * 7),                         # short
+    (0x00D, b"\x00" * 9),                         # too long
+    (0x009, struct.pack("<ff", math.nan, 0.0)),   # NaN
+    (0x017, struct.pack("<ff", 24.0, math.inf)),  # inf
+    (0x005, b""),                                 # unknown command
+    (0x800, b""),                                 # not an 11-bit id
+    (0x001, b"\x00" * 6),                         # heartbeat needs 7 bytes of fields
+])
+def test_bad_frames_raise_protocol_error(arb_id: int, data: bytes) -> None:
+    with pytest.raises(ProtocolError):
+        codec.decode(arb_id, data)
+
+
+def test_short_set_axis_state_from_vendor_examples_is_accepted() -> None:
+    # ODrive's own CAN examples send struct.pack('<I', 8): 4 bytes.
+    assert codec.decode(0x007, struct.pack("<I", 8)) == (0, codec.SetAxisState(8))
+
+
+def test_encoder_rejects_non_finite_and_out_of_range() -> None:
+    with pytest.raises(ValueError):
+        codec.encode(0, codec.SetInputVel(math.nan))
+    with pytest.raises(ValueError):
+        codec.encode(0, codec.SetAxisState(-1))
+    with pytest.raises(ValueError):
+        codec.encode(64, codec.SetAxisState(1))
+
+
+@settings(max_examples=300, deadline=None)
+@given(arb_id=st.integers(min_value=-10, max_value=0x900), data=st.binary(max_size=12))
+def test_fuzz_decode_gives_message_or_protocol_error(arb_id: int, data: bytes) -> None:
+    try:
+        node, msg = codec.decode(arb_id, data)
+    except ProtocolError:
+        return
+    # whatever decodes re-encodes to the same fields (bytes beyond the fields may differ)
+    again = codec.decode(arb_id, codec.encode(node, msg).data)
+    assert again == (node, msg)
+
+
+@settings(max_examples=100, deadline=None)
+@given(arb_id=st.integers(min_value=-10, max_value=0x900))
+def test_fuzz_decode_request(arb_id: int) -> None:
+    try:
+        node, cmd = codec.decode_request(arb_id)
+    except ProtocolError:
+        return
+    assert codec.encode_request(node, cmd).arbitration_id == arb_id

@@ -1,0 +1,196 @@
+"""The simulated ODrive seen from a raw python-can bus (no driver): the firmware behaviour a host
+relies on — cyclic rates, RTR answers, VEL_RAMP, the watchdog latch, refusal, reboot, stall."""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections.abc import Iterator
+
+import can
+import pytest
+
+from firmware_interface.odrive import codec
+from firmware_interface.odrive.codec import AxisState, Cmd
+from sim_bridge.faults import FaultPlan
+from sim_bridge.odrive_sim import SimODrive
+from sim_bridge.plant import DiffDrivePlant
+
+
+class Wire:
+    """A host-side raw bus next to a running SimODrive."""
+
+    def __init__(self, faults: FaultPlan | None = None, **sim_kwargs: float) -> None:
+        channel = f"sim-{uuid.uuid4().hex[:8]}"
+        self.plant = DiffDrivePlant()
+        self.sim_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+        self.host = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+        self.sim = SimODrive(self.plant, self.sim_bus, faults=faults, **sim_kwargs)  # type: ignore[arg-type]
+        self.sim.start()
+
+    def send(self, node: int, msg: codec.Message) -> None:
+        f = codec.encode(node, msg)
+        self.host.send(can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False))
+
+    def request(self, node: int, cmd: Cmd) -> codec.Message:
+        self.drain()
+        self.host.send(can.Message(arbitration_id=node << 5 | cmd, is_remote_frame=True, dlc=8,
+                                   is_extended_id=False))
+        deadline = time.monotonic() + 0.5
+        while time.monotonic() < deadline:
+            msg = self.host.recv(timeout=0.05)
+            if msg is not None and msg.arbitration_id == node << 5 | cmd:
+                return codec.decode(msg.arbitration_id, bytes(msg.data))[1]
+        raise AssertionError(f"no answer to RTR {cmd.name}")
+
+    def drain(self) -> None:
+        while self.host.recv(timeout=0) is not None:
+            pass
+
+    def collect(self, seconds: float) -> list[tuple[int, codec.Message]]:
+        out = []
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            msg = self.host.recv(timeout=left)
+            if msg is not None and not msg.is_remote_frame:
+                out.append(codec.decode(msg.arbitration_id, bytes(msg.data)))
+        return out
+
+    def heartbeat(self, node: int) -> codec.Heartbeat:
+        hb = self.request(node, Cmd.HEARTBEAT)
+        assert isinstance(hb, codec.Heartbeat)
+        return hb
+
+    def arm(self, node: int) -> None:
+        self.send(node, codec.SetControllerMode(2, 2))
+        self.send(node, codec.SetAxisState(AxisState.CLOSED_LOOP_CONTROL))
+
+    def close(self) -> None:
+        self.sim.stop()
+        self.sim_bus.shutdown()
+        self.host.shutdown()
+
+
+@pytest.fixture
+def wire() -> Iterator[Wire]:
+    w = Wire()
+    yield w
+    w.close()
+
+
+def test_cyclic_rates(wire: Wire) -> None:
+    wire.drain()
+    frames = wire.collect(0.5)
+    for node in (0, 1):
+        heartbeats = [m for n, m in frames if n == node and isinstance(m, codec.Heartbeat)]
+        estimates = [m for n, m in frames if n == node and isinstance(m, codec.EncoderEstimates)]
+        assert 4 <= len(heartbeats) <= 6      # 100 ms
+        assert 40 <= len(estimates) <= 52     # 10 ms
+        assert heartbeats[-1] == codec.Heartbeat(0, AxisState.IDLE, 0, False)
+
+
+def test_rtr_answers(wire: Wire) -> None:
+    assert wire.request(1, Cmd.GET_BUS_VOLTAGE_CURRENT) == codec.BusVoltageCurrent(24.0, 0.0)
+    assert wire.request(0, Cmd.GET_ERROR) == codec.GetError(0, 0)
+    assert wire.request(0, Cmd.GET_ENCODER_ESTIMATES) == codec.EncoderEstimates(0.0, 0.0)
+
+
+def test_vel_ramp_limits_the_setpoint_slope(wire: Wire) -> None:
+    wire.arm(0)
+    wire.send(0, codec.SetInputVel(4.0))
+    time.sleep(0.2)
+    setpoint = wire.sim.snapshot()["0"]["vel_setpoint_rev_s"]
+    # 10 rev/s² ramp for ~0.2 s (thread scheduling makes it a little less)
+    assert 1.0 < setpoint < 2.3
+    assert wire.heartbeat(0).axis_state == AxisState.CLOSED_LOOP_CONTROL
+
+
+def test_set_limits_clips_the_velocity(wire: Wire) -> None:
+    wire.send(0, codec.SetLimits(0.5, 5.0))
+    wire.arm(0)
+    for _ in range(30):
+        wire.send(0, codec.SetInputVel(3.0))
+        time.sleep(0.01)
+    assert wire.sim.snapshot()["0"]["vel_setpoint_rev_s"] == pytest.approx(0.5)
+
+
+def test_watchdog_latches_until_clear_errors(wire: Wire) -> None:
+    wire.arm(0)
+    wire.send(0, codec.SetInputVel(1.0))
+    time.sleep(0.7)
+    hb = wire.heartbeat(0)
+    assert hb.axis_state == AxisState.IDLE
+    assert codec.decode_axis_error(hb.axis_error) == ("WATCHDOG_TIMER_EXPIRED",)
+    assert wire.request(0, Cmd.GET_ERROR) == codec.GetError(0x01000000, 0x01000000)
+    wire.arm(0)  # refused while latched
+    time.sleep(0.02)
+    hb = wire.heartbeat(0)
+    assert (hb.axis_state, hb.procedure_result) == (AxisState.IDLE, codec.ProcedureResult.DISARMED)
+    wire.send(0, codec.ClearErrors(0))
+    wire.arm(0)
+    time.sleep(0.02)
+    assert wire.heartbeat(0) == codec.Heartbeat(0, AxisState.CLOSED_LOOP_CONTROL, 0, False)
+
+
+def test_watchdog_zero_disables_it() -> None:
+    w = Wire(watchdog_timeout_s=0.0)
+    try:
+        w.arm(0)
+        time.sleep(0.6)
+        assert w.heartbeat(0).axis_state == AxisState.CLOSED_LOOP_CONTROL
+    finally:
+        w.close()
+
+
+def test_estop_and_idle(wire: Wire) -> None:
+    wire.arm(1)
+    wire.send(1, codec.SetInputVel(1.0))
+    wire.send(1, codec.Estop())
+    time.sleep(0.02)
+    hb = wire.heartbeat(1)
+    assert (hb.axis_state, codec.decode_axis_error(hb.axis_error)) == (AxisState.IDLE, ("ESTOP_REQUESTED",))
+    assert wire.plant.wheel_targets_rad_s() == (0.0, 0.0)
+
+
+def test_reboot_is_silent_then_idle_with_encoder_from_zero(wire: Wire) -> None:
+    wire.arm(0)
+    for _ in range(60):
+        wire.send(0, codec.SetInputVel(2.0))
+        time.sleep(0.01)
+    before = wire.request(0, Cmd.GET_ENCODER_ESTIMATES)
+    assert isinstance(before, codec.EncoderEstimates)
+    assert before.pos_rev > 0.8
+    wire.send(0, codec.Reboot(0))
+    time.sleep(0.01)
+    wire.drain()
+    assert wire.collect(0.1) == []  # booting: nothing on the bus
+    time.sleep(0.15)
+    hb = wire.heartbeat(0)
+    assert (hb.axis_state, hb.axis_error) == (AxisState.IDLE, 0)
+    enc = wire.request(0, Cmd.GET_ENCODER_ESTIMATES)
+    assert isinstance(enc, codec.EncoderEstimates)
+    assert abs(enc.pos_rev) < 0.4  # counted from zero; the wheel coasted a little meanwhile
+
+
+def test_stuck_wheel_trips_current_limit() -> None:
+    w = Wire(faults=FaultPlan(stuck_side="left", stuck_at_s=0.0))
+    try:
+        w.arm(0)
+        for _ in range(60):
+            w.send(0, codec.SetInputVel(2.0))
+            time.sleep(0.01)
+        hb = w.heartbeat(0)
+        assert (hb.axis_state, codec.decode_axis_error(hb.axis_error)) == (AxisState.IDLE,
+                                                                          ("CURRENT_LIMIT_VIOLATION",))
+    finally:
+        w.close()
+
+
+def test_dropped_frames_are_dropped() -> None:
+    w = Wire(faults=FaultPlan(drop=0.5, seed=3))
+    try:
+        w.drain()
+        estimates = [m for n, m in w.collect(0.5) if n == 0 and isinstance(m, codec.EncoderEstimates)]
+        assert 10 <= len(estimates) <= 40  # about half of ~50
+    finally:
+        w.close()

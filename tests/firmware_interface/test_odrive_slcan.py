@@ -1,0 +1,176 @@
+"""The simulated slcan adapter: the ASCII handshake python-can sends, frames both ways, the real
+python-can `slcan` interface on a pty and over TCP, a host that stops reading, clean shutdown."""
+
+from __future__ import annotations
+
+import os
+import select
+import socket
+import time
+import uuid
+from collections.abc import Iterator
+
+import can
+import pytest
+
+from sim_bridge.slcan_adapter import SlcanAdapter, format_frame, parse_frame
+
+
+@pytest.fixture
+def bridge() -> Iterator[tuple[SlcanAdapter, can.BusABC, can.BusABC]]:
+    """(adapter on a pty, the adapter's bus, a peer bus on the same virtual channel)."""
+    channel = f"slcan-{uuid.uuid4().hex[:8]}"
+    adapter_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    peer = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    adapter = SlcanAdapter(adapter_bus, "pty")
+    adapter.start()
+    yield adapter, adapter_bus, peer
+    adapter.stop()
+    adapter_bus.shutdown()
+    peer.shutdown()
+
+
+def read_until(fd: int, count: int, timeout: float = 1.0) -> bytes:
+    """Read from fd until `count` carriage returns arrived."""
+    data = b""
+    deadline = time.monotonic() + timeout
+    while data.count(b"\r") + data.count(b"\a") < count and time.monotonic() < deadline:
+        if select.select([fd], [], [], 0.05)[0]:
+            data += os.read(fd, 4096)
+    return data
+
+
+def test_format_and_parse_round_trip() -> None:
+    msg = can.Message(arbitration_id=0x02D, data=bytes.fromhex("0000c03f00000000"), is_extended_id=False)
+    assert format_frame(msg) == b"t02D80000C03F00000000\r"
+    back = parse_frame("t02D80000C03F00000000")
+    assert back is not None
+    assert back.arbitration_id == 0x02D
+    assert bytes(back.data) == bytes(msg.data)
+    rtr = parse_frame("r0298")
+    assert rtr is not None
+    assert rtr.is_remote_frame
+    assert rtr.dlc == 8
+    assert format_frame(rtr) == b"r0298\r"
+    ext = parse_frame("T1234567820102")
+    assert ext is not None
+    assert ext.is_extended_id
+    assert bytes(ext.data) == b"\x01\x02"
+    for bad in ("t02", "t02D9", "t02D8AB", "tXYZ0", "t8001"):
+        assert parse_frame(bad) is None, bad
+
+
+def test_handshake_answers_each_command_with_cr(bridge: tuple[SlcanAdapter, can.BusABC, can.BusABC]) -> None:
+    adapter, _, _ = bridge
+    fd = os.open(adapter.url, os.O_RDWR | os.O_NOCTTY)
+    try:
+        os.write(fd, b"C\rS6\r\rO\r")  # what python-can's slcan sends on open
+        assert read_until(fd, 4) == b"\r\r\r\r"
+        assert adapter.bitrate == 500_000
+        os.write(fd, b"V\rQ\r")
+        assert read_until(fd, 2) == b"V1013\r\a"
+    finally:
+        os.close(fd)
+
+
+def test_frames_flow_only_while_open(bridge: tuple[SlcanAdapter, can.BusABC, can.BusABC]) -> None:
+    adapter, _, peer = bridge
+    fd = os.open(adapter.url, os.O_RDWR | os.O_NOCTTY)
+    try:
+        os.write(fd, b"t0011AA\r")  # channel closed: refused
+        assert read_until(fd, 1) == b"\a"
+        peer.send(can.Message(arbitration_id=0x009, data=b"\x01", is_extended_id=False))
+        assert read_until(fd, 1, timeout=0.2) == b""
+        os.write(fd, b"O\rt02D2BEEF\r")
+        assert read_until(fd, 1) == b"\r"
+        got = peer.recv(timeout=1.0)
+        assert got is not None
+        assert (got.arbitration_id, bytes(got.data)) == (0x02D, b"\xbe\xef")
+        peer.send(can.Message(arbitration_id=0x009, data=b"\x01\x02", is_extended_id=False))
+        assert read_until(fd, 1) == b"t00920102\r"
+    finally:
+        os.close(fd)
+
+
+def test_python_can_slcan_interface_on_the_pty(bridge: tuple[SlcanAdapter, can.BusABC, can.BusABC]) -> None:
+    adapter, _, peer = bridge
+    host = can.Bus(interface="slcan", channel=adapter.url, bitrate=1_000_000, sleep_after_open=0,
+                   ignore_config=True)
+    try:
+        time.sleep(0.05)  # let the handshake land before the peer talks
+        assert adapter.bitrate == 1_000_000
+        host.send(can.Message(arbitration_id=0x027, data=b"\x08\x00\x00\x00", is_extended_id=False))
+        got = peer.recv(timeout=1.0)
+        assert got is not None
+        assert (got.arbitration_id, bytes(got.data)) == (0x027, b"\x08\x00\x00\x00")
+        host.send(can.Message(arbitration_id=0x021, is_remote_frame=True, dlc=8, is_extended_id=False))
+        rtr = peer.recv(timeout=1.0)
+        assert rtr is not None
+        assert rtr.is_remote_frame
+        assert rtr.arbitration_id == 0x021
+        peer.send(can.Message(arbitration_id=0x001, data=bytes(range(8)), is_extended_id=False))
+        reply = None
+        deadline = time.monotonic() + 1.0
+        while reply is None and time.monotonic() < deadline:
+            reply = host.recv(timeout=0.1)
+        assert reply is not None
+        assert (reply.arbitration_id, bytes(reply.data)) == (0x001, bytes(range(8)))
+    finally:
+        host.shutdown()
+
+
+def test_python_can_slcan_interface_over_tcp() -> None:
+    channel = f"slcan-{uuid.uuid4().hex[:8]}"
+    adapter_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    peer = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    with SlcanAdapter(adapter_bus, "tcp:0") as adapter:
+        assert adapter.url.startswith("socket://127.0.0.1:")
+        for _ in range(2):  # a second host can connect after the first one left
+            host = can.Bus(interface="slcan", channel=adapter.url, bitrate=500_000, sleep_after_open=0,
+                           ignore_config=True)
+            try:
+                host.send(can.Message(arbitration_id=0x02D, data=b"\x00" * 8, is_extended_id=False))
+                got = peer.recv(timeout=1.0)
+                assert got is not None
+                assert got.arbitration_id == 0x02D
+            finally:
+                host.shutdown()
+            time.sleep(0.05)
+    adapter_bus.shutdown()
+    peer.shutdown()
+
+
+def test_host_that_stops_reading_does_not_block_the_adapter(
+        bridge: tuple[SlcanAdapter, can.BusABC, can.BusABC]) -> None:
+    adapter, _, peer = bridge
+    fd = os.open(adapter.url, os.O_RDWR | os.O_NOCTTY)
+    try:
+        os.write(fd, b"O\r")
+        read_until(fd, 1)
+        for i in range(3000):  # ~66 kB of lines, far beyond the pty buffer and the backlog
+            peer.send(can.Message(arbitration_id=0x009, data=i.to_bytes(8, "little"), is_extended_id=False))
+        time.sleep(0.3)
+        assert adapter.dropped_lines > 0
+        # The channel closed on overflow; reopening starts clean, on a line boundary.
+        os.write(fd, b"C\rO\r")
+        time.sleep(0.05)
+        while select.select([fd], [], [], 0.05)[0]:
+            os.read(fd, 65536)  # what the kernel buffered before (a host's open() flushes it)
+        peer.send(can.Message(arbitration_id=0x009, data=b"\x07", is_extended_id=False))
+        assert read_until(fd, 1).endswith(b"t009107\r")
+    finally:
+        os.close(fd)
+
+
+def test_stop_releases_everything() -> None:
+    bus = can.Bus(interface="virtual", channel=f"slcan-{uuid.uuid4().hex[:8]}", ignore_config=True)
+    adapter = SlcanAdapter(bus, "tcp:0")
+    adapter.start()
+    port = int(adapter.url.rsplit(":", 1)[1])
+    adapter.stop()
+    adapter.stop()
+    with pytest.raises(OSError), socket.create_connection(("127.0.0.1", port), timeout=0.2):
+        pass
+    with pytest.raises(ValueError):
+        SlcanAdapter(bus, "serial")
+    bus.shutdown()
