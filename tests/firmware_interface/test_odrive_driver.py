@@ -134,8 +134,9 @@ def test_speeds_go_through_the_transmissions_with_the_right_motor_mirrored(rig: 
         assert sent[1] == codec.SetInputVel(pytest.approx(-0.5), 0.0)
         stream(driver, 4.0, 2.0, 0.8)
         states = driver.read_wheel_states()
+        truth = rig.plant.ground_truth()["wheel_speeds_rad_s"]
     assert states.velocities_rad_s == pytest.approx((4.0, 2.0), abs=0.05)
-    assert rig.plant.ground_truth()["wheel_speeds_rad_s"] == pytest.approx([4.0, 2.0], abs=0.05)
+    assert truth == pytest.approx([4.0, 2.0], abs=0.05)
     assert states.positions_rad[0] > states.positions_rad[1] > 0  # both wheels drove forward
 
 
