@@ -46,7 +46,7 @@ class MissionConfig:
 
     map: str = "paper-env2"          # preset name or map file (relative to the config file)
     map_seed: int = 0
-    cell_size_m: float = 0.5
+    cell_size_m: float = 0.0          # 0 = the map's own (presets: 0.25 m)
     start: Cell = (0, 0)
     start_yaw_deg: float = 0.0
     goals: tuple[Cell, ...] = ((28, 28),)
@@ -124,7 +124,7 @@ class SimDriverConfig:
 
 @dataclass(frozen=True)
 class OdriveConfig:
-    """[driver.odrive]: ODrive CANSimple over python-can."""
+    """[driver.odrive]: ODrive CANSimple over python-can (firmware_interface.odrive)."""
 
     interface: str = "socketcan"       # any python-can interface: socketcan, slcan, pcan, ...
     channel: str = "can0"
@@ -133,21 +133,27 @@ class OdriveConfig:
     node_ids: tuple[int, int] = (0, 1)  # (left, right)
     gear_ratio: float = 1.0            # motor turns per wheel turn
     signs: tuple[int, int] = (1, -1)   # the right motor is mounted mirrored
-    feedback_timeout_s: float = 0.3    # missing heartbeats → DriverTimeout
+    heartbeat_timeout_s: float = 0.35  # missing heartbeats → DriverTimeout
+    feedback_timeout_s: float = 0.1    # missing encoder estimates → DriverTimeout
+    vel_limit_rev_s: float = 20.0      # Set_Limits on enable (motor side)
+    current_limit_a: float = 10.0
+    startup_timeout_s: float = 1.0
 
 
 @dataclass(frozen=True)
 class RoboclawConfig:
-    """[driver.roboclaw]: RoboClaw packet serial over pyserial."""
+    """[driver.roboclaw]: RoboClaw packet serial over pyserial (firmware_interface.roboclaw)."""
 
     port: str = "/dev/ttyACM0"
     baudrate: int = 115_200
     address: int = 0x80
     counts_per_rev: float = 4096.0     # encoder counts per motor turn
     gear_ratio: float = 10.0
-    signs: tuple[int, int] = (1, 1)    # (M1 left, M2 right)
-    reply_timeout_s: float = 0.02
+    signs: tuple[int, int] = (1, -1)   # (M1 left, M2 right mounted mirrored)
+    reply_timeout_s: float = 0.05
+    retries: int = 2
     accel_rad_s2: float = 40.0         # wheel acceleration the drive ramps with
+    min_battery_v: float = 0.0         # refuse to enable below this (0 = no check)
 
 
 @dataclass(frozen=True)
@@ -290,7 +296,7 @@ def _check(cfg: RuntimeConfig, source: str) -> None:
          "must be non-empty letters, digits, '-' or '_' (it is a zenoh key segment)")
     need(cfg.loop.rate_hz <= 1000, "loop", "rate_hz", "must be ≤ 1000")
     m = cfg.mission
-    need(m.cell_size_m > 0, "mission", "cell_size_m", "must be > 0")
+    need(m.cell_size_m >= 0, "mission", "cell_size_m", "must be ≥ 0 (0 = the map's own)")
     need(m.max_duration_s > 0, "mission", "max_duration_s", "must be > 0")
     need(len(m.goals) > 0, "mission", "goals", "needs at least one goal")
     need(m.obstacle_source in OBSTACLE_SOURCES, "mission", "obstacle_source",
@@ -316,6 +322,7 @@ def _check(cfg: RuntimeConfig, source: str) -> None:
          "node_ids", "must be two different ids in 0..63")
     need(od.gear_ratio > 0, "driver.odrive", "gear_ratio", "must be > 0")
     need(rc.gear_ratio > 0, "driver.roboclaw", "gear_ratio", "must be > 0")
+    need(rc.retries >= 0, "driver.roboclaw", "retries", "must be ≥ 0")
     need(rc.counts_per_rev > 0, "driver.roboclaw", "counts_per_rev", "must be > 0")
     need(0x80 <= rc.address <= 0x87, "driver.roboclaw", "address", "must be in 0x80..0x87 (128..135)")
     t = cfg.telemetry

@@ -142,7 +142,7 @@ class ControlLoop:
         self._last_decision_s = self._t0
         deadline = self._t0
         cause, reason = StopCause.EXCEPTION, "loop did not start"
-        self._publish("event", EventRecord(self._t0, "armed", "control loop started"))
+        self._publish("event", EventRecord(t_s=self._t0, kind="armed", reason="control loop started"))
         try:
             while True:
                 clock.sleep_until(deadline)
@@ -166,8 +166,10 @@ class ControlLoop:
                     timing.deadline_misses += missed
                     deadline += missed * self.period_s
                 period = start - self._last_tick_s if self._last_tick_s is not None else self.period_s
-                self._publish("loop", LoopRecord(start, timing.ticks, period, compute, timing.overruns,
-                                                 timing.deadline_misses, abs(period - self.period_s)))
+                self._publish("loop", LoopRecord(
+                    t_s=start, tick=timing.ticks, period_s=period, compute_s=compute,
+                    overruns=timing.overruns, deadline_misses=timing.deadline_misses,
+                    jitter_s=abs(period - self.period_s), telemetry_dropped=self._dropped()))
                 self._last_tick_s = start
                 if self.on_tick is not None:
                     self.on_tick(self)
@@ -200,8 +202,9 @@ class ControlLoop:
         if now - self._t0 > self.safety.max_duration_s:
             return StopCause.TIME_LIMIT, f"mission exceeded {self.safety.max_duration_s} s"
         states = self.driver.read_wheel_states()
-        self._publish("wheels", WheelsRecord(now, states.positions_rad, states.velocities_rad_s,
-                                             states.stamp_s, states.faults))
+        self._publish("wheels", WheelsRecord(t_s=now, positions_rad=states.positions_rad,
+                                             velocities_rad_s=states.velocities_rad_s, stamp_s=states.stamp_s,
+                                             faults=states.faults))
         bad = check_feedback(states, now, self.safety.feedback_timeout_s)
         if bad is not None:
             return bad
@@ -210,10 +213,11 @@ class ControlLoop:
         if not all_finite((pose.x_m, pose.y_m, pose.yaw_rad, *estimate.covariance)):
             return StopCause.NON_FINITE, f"non-finite pose estimate {estimate}"
         cell = self.navigator.grid.world_to_cell(pose.x_m, pose.y_m)
-        self._publish("pose", PoseRecord(now, pose.x_m, pose.y_m, pose.yaw_rad, estimate.covariance, cell))
+        self._publish("pose", PoseRecord(t_s=now, x_m=pose.x_m, y_m=pose.y_m, yaw_rad=pose.yaw_rad,
+                                         covariance=estimate.covariance, cell=cell))
         if self.ground_truth is not None:
             gx, gy, gyaw = self.ground_truth()
-            self._publish("ground_truth", GroundTruthRecord(now, gx, gy, gyaw))
+            self._publish("ground_truth", GroundTruthRecord(t_s=now, x_m=gx, y_m=gy, yaw_rad=gyaw))
 
         v, w, decision = self.navigator.step(pose, now)
         if decision is not None:
@@ -230,11 +234,12 @@ class ControlLoop:
         left, right = self.limiter(v, w, dt)
         self.driver.command_wheel_speeds(left, right)
         self.last_sent = (left, right)
-        self._publish("cmd", CmdRecord(now, left, right, req_l, req_r,
-                                       abs(left - req_l) > 1e-9 or abs(right - req_r) > 1e-9))
+        self._publish("cmd", CmdRecord(t_s=now, left_rad_s=left, right_rad_s=right,
+                                       requested_left_rad_s=req_l, requested_right_rad_s=req_r,
+                                       limited=abs(left - req_l) > 1e-9 or abs(right - req_r) > 1e-9))
         self._account(dt)
         if self.timing.ticks % self.objectives_every == 0:
-            self._publish("objectives", ObjectivesRecord(now, self.distance_m, self.energy, now - self._t0))
+            self._publish_objectives(now)
         return None
 
     def _estimate(self, states: WheelStates, now: float) -> PoseEstimate:
@@ -250,7 +255,8 @@ class ControlLoop:
 
     def _on_decision(self, decision: Decision) -> None:
         self._last_decision_s = decision.t_s
-        self._publish("action", ActionRecord(decision.t_s, decision.action, decision.name, decision.q_values))
+        self._publish("action", ActionRecord(t_s=decision.t_s, index=decision.action, name=decision.name,
+                                             q_values=decision.q_values))
 
     def _account(self, dt: float) -> None:
         # objectives from what was commanded (the limiter's state), Eq. 8–10 with the rim term
@@ -269,13 +275,25 @@ class ControlLoop:
         self.navigator.executor.abort()
         self.last_sent = (0.0, 0.0)
         now = self.clock.now()
-        self._publish("cmd", CmdRecord(now, 0.0, 0.0, 0.0, 0.0, True))
+        self._publish("cmd", CmdRecord(t_s=now, left_rad_s=0.0, right_rad_s=0.0, requested_left_rad_s=0.0,
+                                       requested_right_rad_s=0.0, limited=True))
         kind = "goal_reached" if cause is StopCause.GOAL_REACHED else (
             "estop" if cause is StopCause.ESTOP else "fault" if cause in (
                 StopCause.DRIVER_FAULT, StopCause.DRIVER_TIMEOUT) else "stopped")
-        self._publish("event", EventRecord(now, kind, f"{cause.value}: {reason}"))
-        self._publish("driver", DriverRecord(now, "stopped", ()))
-        self._publish("objectives", ObjectivesRecord(now, self.distance_m, self.energy, now - self._t0))
+        self._publish("event", EventRecord(t_s=now, kind=kind, reason=f"{cause.value}: {reason}"))
+        self._publish("driver", DriverRecord(t_s=now, state="stopped", faults=()))
+        self._publish_objectives(now)
+
+    def _publish_objectives(self, now: float) -> None:
+        self._publish("objectives", ObjectivesRecord(t_s=now, distance_m=self.distance_m, energy=self.energy,
+                                                     time_s=now - self._t0))
+
+    def _dropped(self) -> int:
+        try:
+            return int(self.sink.stats.dropped)
+        except Exception:
+            self.telemetry_errors += 1
+            return -1
 
     def _publish(self, topic: str, record: Record) -> None:
         try:

@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,6 +30,8 @@ from robot_stack.navigation.observation import ObservationSpec
 
 if TYPE_CHECKING:
     import onnxruntime
+
+    from robot_stack.config import RuntimeConfig
 
 
 class PolicyMismatch(UserInputError):
@@ -100,11 +102,12 @@ def make_session(onnx_path: Path) -> onnxruntime.InferenceSession:
 class OnnxPolicy:
     """The exported network, run by onnxruntime. Build it with `load_onnx_policy`."""
 
-    def __init__(self, session: onnxruntime.InferenceSession, spec: PolicySpec) -> None:
+    def __init__(self, session: onnxruntime.InferenceSession, spec: PolicySpec, input_name: str,
+                 output_name: str) -> None:
         self._session = session
         self._spec = spec
-        self._input = session.get_inputs()[0].name
-        self._output = session.get_outputs()[0].name
+        self._input = input_name
+        self._output = output_name
         self._q: tuple[float, ...] = ()
         self._batch = np.zeros((1, spec.observation.size), dtype=np.float32)
 
@@ -130,25 +133,67 @@ class OnnxPolicy:
         return int(np.argmax(q))
 
 
-def check_golden(policy: OnnxPolicy, golden: Sequence[dict[str, Any]], source: str,
-                 atol: float = 1e-4) -> None:
-    """Run the manifest's golden vectors: each {"observation": [...], "action": i,
-    optionally "q_values": [...]} must give the same action (and Q-values within atol)."""
-    if not golden:
+def check_golden(policy: OnnxPolicy, observations: Sequence[Sequence[float]],
+                 q_values: Sequence[Sequence[float]], source: str, atol: float) -> None:
+    """Run the manifest's golden vectors: each observation must give the manifest's Q-values
+    (within `atol`) and hence the same action. Raises PolicyMismatch naming the row."""
+    if not observations:
         raise PolicyMismatch(f"{source}: the manifest has no golden vectors to self-check with")
-    for i, case in enumerate(golden):
-        obs = np.asarray(case["observation"], dtype=np.float32)
-        if obs.shape != (policy.spec.observation.size,):
-            raise PolicyMismatch(f"{source}: golden vector {i} has {obs.size} values, "
-                                 f"the observation spec has {policy.spec.observation.size}")
-        q = policy.q_values(obs)
-        if int(np.argmax(q)) != int(case["action"]):
-            raise PolicyMismatch(f"{source}: golden vector {i}: the network chose action "
-                                 f"{int(np.argmax(q))}, the manifest says {case['action']}")
-        expected = case.get("q_values")
-        if expected is not None and not np.allclose(q, np.asarray(expected, dtype=np.float32), atol=atol):
-            raise PolicyMismatch(f"{source}: golden vector {i}: Q-values differ from the manifest by "
-                                 f"{float(np.max(np.abs(q - np.asarray(expected)))):.3g}")
+    for i, (obs, expected) in enumerate(zip(observations, q_values, strict=True)):
+        q = policy.q_values(np.asarray(obs, dtype=np.float32))
+        want = np.asarray(expected, dtype=np.float32)
+        if q.shape != want.shape:
+            raise PolicyMismatch(f"{source}: golden row {i}: the network gives {q.size} outputs, "
+                                 f"the manifest {want.size}")
+        if int(np.argmax(q)) != int(np.argmax(want)):
+            raise PolicyMismatch(f"{source}: golden row {i}: the network chose action {int(np.argmax(q))}, "
+                                 f"the manifest's outputs choose {int(np.argmax(want))}")
+        err = float(np.max(np.abs(q - want)))
+        if not err <= atol:
+            raise PolicyMismatch(f"{source}: golden row {i}: Q-values differ from the manifest by "
+                                 f"{err:.3g} (tolerance {atol:g})")
+
+
+def load_onnx_policy(artifact_dir: Path, cfg: RuntimeConfig, source: str = "") -> OnnxPolicy:
+    """Load `artifact_dir/manifest.json` + its ONNX file and verify them before arming:
+    the sha256, the observation spec and the action set against `cfg.policy`, the network's
+    input/output shapes, and (if `cfg.policy.golden_check`) the golden vectors.
+    Raises PolicyMismatch / UserInputError naming the file and what differs."""
+    from robot_stack.artifact import GOLDEN_TOLERANCE, load_manifest, verify_onnx
+
+    source = source or str(artifact_dir)
+    manifest_path = artifact_dir / "manifest.json"
+    manifest = load_manifest(manifest_path)
+    onnx_file = verify_onnx(manifest, manifest_path)
+    spec = manifest.observation_spec
+    actions = manifest.actions
+    p = cfg.policy
+    if actions.name != p.action_set:
+        raise PolicyMismatch(f"{manifest_path}: action set {actions.name!r} differs from the config's "
+                             f"[policy] action_set {p.action_set!r}")
+    if p.observation_features and ObservationSpec(tuple(p.observation_features), spec.window).features \
+            != spec.features:
+        raise PolicyMismatch(f"{manifest_path}: observation features {list(spec.features)} differ from the "
+                             f"config's [policy] observation_features {list(p.observation_features)}")
+    if p.observation_window and p.observation_window != spec.window:
+        raise PolicyMismatch(f"{manifest_path}: observation window {spec.window} differs from the config's "
+                             f"[policy] observation_window {p.observation_window}")
+    session = make_session(onnx_file)
+    inputs, outputs = session.get_inputs(), session.get_outputs()
+    if [i.name for i in inputs] != [manifest.input_name] or outputs[0].name != manifest.output_name:
+        raise PolicyMismatch(f"{onnx_file}: graph tensors {[i.name for i in inputs]} → {outputs[0].name} "
+                             f"differ from the manifest's {manifest.input_name} → {manifest.output_name}")
+    in_shape, out_shape = inputs[0].shape, outputs[0].shape
+    if in_shape[-1] != spec.size or out_shape[-1] != actions.n:
+        raise PolicyMismatch(f"{onnx_file}: the network maps {in_shape} → {out_shape}, the manifest needs "
+                             f"{spec.size} observation values → {actions.n} actions")
+    algo = manifest.algorithm.get("name", "onnx")
+    policy = OnnxPolicy(session, PolicySpec(spec, actions, f"onnx:{algo}"), manifest.input_name,
+                        manifest.output_name)
+    if p.golden_check:
+        golden = manifest.golden
+        check_golden(policy, golden["observations"], golden["q_values"], str(manifest_path), GOLDEN_TOLERANCE)
+    return policy
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,0 +1,349 @@
+"""The composition root: a validated `RuntimeConfig` → concrete objects → one mission.
+
+The only place that names concrete classes, through lazy tables: `firmware_interface.DRIVERS`
+(driver kind → "module:Class") with `DRIVER_ARGS` (kind → constructor arguments from config),
+and `POLICIES` (policy kind → builder). Nothing else in the runtime branches on a kind.
+
+Safety wiring: the drive's own watchdog is armed with `safety.drive_watchdog_timeout_s` (ODrive
+watchdog; RoboClaw serial timeout, command 14; the in-process sim's command timeout), so a
+runtime killed with SIGKILL still stops the robot within that time. SIGINT and SIGTERM ask the
+loop to stop; it sends the stop to the drive before `run_mission` returns, then the driver is
+disabled and closed. A second SIGINT while stopping interrupts at once (the stop is still sent
+from the loop's `finally`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import math
+import signal
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any
+
+import numpy as np
+
+from firmware_interface import DRIVERS
+from firmware_interface.transmission import Transmission
+from firmware_interface.types import DriverError, MotorDriver
+from robot_stack.clock import Clock, MonotonicClock
+from robot_stack.config import RuntimeConfig
+from robot_stack.control_loop import ControlLoop, LoopResult, LoopSafety
+from robot_stack.errors import UserInputError
+from robot_stack.estimation.ekf import EkfNoise, WheelOdometryEkf
+from robot_stack.kinematics import DiffDriveGeometry, Pose2D
+from robot_stack.limits import SpeedLimiter, TwistLimits
+from robot_stack.navigation.actions import get_action_set
+from robot_stack.navigation.grid import Cell, GridMap
+from robot_stack.navigation.observation import ObservationSpec
+from robot_stack.navigation.trajectory import RobotParams
+from robot_stack.navigator import Navigator, NoObstacles, ObstacleFeed
+from robot_stack.policy import PlannerPolicy, Policy
+from robot_stack.primitives import MotionExecutor, MotionParams
+from robot_stack.safety import StopCause
+from robot_stack.telemetry.records import MissionRecord
+from robot_stack.telemetry.sink import NullSink, TelemetrySink
+
+# ------------------------------------------------------------------------------------------
+# map and mission
+
+def load_grid(cfg: RuntimeConfig) -> GridMap:
+    """The mission's map with the config's cell size; checks start and goals are free cells."""
+    from robot_stack.navigation.presets import PRESETS, resolve_map
+
+    m = cfg.mission
+    spec = m.map
+    if spec not in PRESETS and not spec.startswith("random:"):
+        spec = str(cfg.resolve(spec))
+    try:
+        grid = resolve_map(spec, m.map_seed)
+    except UserInputError as exc:
+        raise UserInputError(f"{cfg.path}: [mission] map: {exc}") from None
+    if m.cell_size_m > 0:
+        grid = GridMap(grid.occupied, m.cell_size_m, grid.origin_xy_m, grid.start, grid.goal, grid.name,
+                       dict(grid.meta))
+    for name, cell in (("start", m.start), *((f"goals[{i}]", g) for i, g in enumerate(m.goals))):
+        if not grid.in_bounds(cell):
+            raise UserInputError(f"{cfg.path}: [mission] {name}: {cell} is outside the "
+                                 f"{grid.width}x{grid.height} map")
+        if not grid.is_free(cell):
+            raise UserInputError(f"{cfg.path}: [mission] {name}: {cell} is on an obstacle")
+    return grid
+
+
+def geometry_of(cfg: RuntimeConfig) -> DiffDriveGeometry:
+    return DiffDriveGeometry(cfg.robot.wheel_radius_m, cfg.robot.wheel_separation_m)
+
+
+def twist_limits_of(cfg: RuntimeConfig) -> TwistLimits:
+    r = cfg.robot
+    return TwistLimits(r.max_linear_speed_m_s, r.max_angular_speed_rad_s, r.max_linear_accel_m_s2,
+                       r.max_angular_accel_rad_s2, r.max_wheel_speed_rad_s)
+
+
+def robot_params_of(cfg: RuntimeConfig) -> RobotParams:
+    """The trajectory/energy model of the navigation core for this robot (planned_* figures)."""
+    r = cfg.robot
+    return RobotParams(v_max_m_s=r.max_linear_speed_m_s, a_max_m_s2=r.max_linear_accel_m_s2,
+                       w_max_rad_s=r.max_angular_speed_rad_s, alpha_max_rad_s2=r.max_angular_accel_rad_s2,
+                       track_width_m=r.wheel_separation_m)
+
+
+def start_pose(cfg: RuntimeConfig, grid: GridMap) -> Pose2D:
+    x, y = grid.cell_center(cfg.mission.start)
+    return Pose2D(x, y, math.radians(cfg.mission.start_yaw_deg))
+
+
+# ------------------------------------------------------------------------------------------
+# policies
+
+def _onnx_policy(cfg: RuntimeConfig, grid: GridMap) -> Policy:
+    from robot_stack.policy import load_onnx_policy
+
+    return load_onnx_policy(cfg.resolve(cfg.policy.artifact), cfg, source=f"{cfg.path}: [policy] artifact")
+
+
+def _planner_policy(planner: str) -> Callable[[RuntimeConfig, GridMap], Policy]:
+    def build(cfg: RuntimeConfig, grid: GridMap) -> Policy:
+        p = cfg.policy
+        spec = ObservationSpec(p.observation_features or ObservationSpec().features,
+                               p.observation_window or ObservationSpec().window)
+        return PlannerPolicy(grid, get_action_set(p.action_set), spec, planner)
+    return build
+
+
+POLICIES: dict[str, Callable[[RuntimeConfig, GridMap], Policy]] = {
+    "onnx": _onnx_policy,
+    "astar": _planner_policy("astar"),
+    "lattice": _planner_policy("lattice"),
+}
+
+
+# ------------------------------------------------------------------------------------------
+# drivers
+
+@dataclass
+class DriverContext:
+    """What a driver constructor may need beyond the config."""
+
+    clock: Clock
+    start: Pose2D
+    plant: Any = None  # the in-process plant (sim only), kept for ground truth and gyro
+
+
+def _sim_args(cfg: RuntimeConfig, ctx: DriverContext) -> dict[str, Any]:
+    from sim_bridge.plant import DiffDrivePlant, PlantParams
+
+    s = cfg.driver.sim
+    params = PlantParams(wheel_radius_m=cfg.robot.wheel_radius_m, wheel_base_m=cfg.robot.wheel_separation_m,
+                         motor_time_constant_s=s.motor_time_constant_s, slip_std=s.slip_std,
+                         wheel_speed_noise_std=s.wheel_speed_noise_std, radius_mismatch=s.radius_mismatch,
+                         gyro_noise_std=s.gyro_noise_std, gyro_bias_rad_s=s.gyro_bias_rad_s)
+    ctx.plant = DiffDrivePlant(params, seed=s.seed, pose=(ctx.start.x_m, ctx.start.y_m, ctx.start.yaw_rad))
+    return {"plant": ctx.plant, "now": ctx.clock.now, "cmd_timeout_s": cfg.safety.drive_watchdog_timeout_s}
+
+
+def _odrive_args(cfg: RuntimeConfig, ctx: DriverContext) -> dict[str, Any]:
+    from firmware_interface.can_bus import CanBusConfig
+
+    o = cfg.driver.odrive
+    return {"bus_config": CanBusConfig(o.interface, o.channel, o.bitrate, o.tty_baudrate),
+            "node_ids": o.node_ids,
+            "transmissions": tuple(Transmission(gear_ratio=o.gear_ratio, sign=s) for s in o.signs),
+            "watchdog_timeout_s": cfg.safety.drive_watchdog_timeout_s,
+            "heartbeat_timeout_s": o.heartbeat_timeout_s, "feedback_timeout_s": o.feedback_timeout_s,
+            "vel_limit_rev_s": o.vel_limit_rev_s, "current_limit_a": o.current_limit_a,
+            "startup_timeout_s": o.startup_timeout_s, "clock": ctx.clock.now}
+
+
+def _roboclaw_args(cfg: RuntimeConfig, ctx: DriverContext) -> dict[str, Any]:
+    r = cfg.driver.roboclaw
+    return {"port": r.port, "baudrate": r.baudrate, "address": r.address,
+            "transmissions": tuple(Transmission(gear_ratio=r.gear_ratio, sign=s,
+                                                counts_per_rev=r.counts_per_rev) for s in r.signs),
+            "timeout_s": r.reply_timeout_s, "retries": r.retries,
+            "serial_timeout_s": cfg.safety.drive_watchdog_timeout_s, "accel_rad_s2": r.accel_rad_s2,
+            "min_battery_v": r.min_battery_v or None, "clock": ctx.clock.now}
+
+
+# driver kind -> constructor arguments; the class itself comes from firmware_interface.DRIVERS
+DRIVER_ARGS: dict[str, Callable[[RuntimeConfig, DriverContext], dict[str, Any]]] = {
+    "sim": _sim_args,
+    "odrive-can": _odrive_args,
+    "roboclaw-serial": _roboclaw_args,
+}
+
+
+def build_driver(cfg: RuntimeConfig, ctx: DriverContext) -> MotorDriver:
+    """Instantiate (not open) the configured driver."""
+    module_name, _, class_name = DRIVERS[cfg.driver.kind].partition(":")
+    cls = getattr(importlib.import_module(module_name), class_name)
+    driver: MotorDriver = cls(**DRIVER_ARGS[cfg.driver.kind](cfg, ctx))
+    return driver
+
+
+# ------------------------------------------------------------------------------------------
+# telemetry and obstacles
+
+def build_sink(cfg: RuntimeConfig, enabled: bool = True) -> TelemetrySink:
+    """A ZenohSink from [telemetry], or a NullSink when disabled. Raises UserInputError
+    (TelemetryOpenError) when the port is taken."""
+    t = cfg.telemetry
+    if not (enabled and t.enabled):
+        return NullSink()
+    from robot_stack.telemetry.zenoh_sink import ZenohSink
+
+    return ZenohSink(cfg.robot.id, mode=t.mode, listen=t.listen, connect=t.connect,
+                     allow_non_loopback=t.allow_non_loopback, queue_size=t.queue_size)
+
+
+class SimulatedObstacles:
+    """Seeded random-walk movers (the training environment's model), stepped per decision."""
+
+    def __init__(self, grid: GridMap, count: int, seed: int, avoid: list[Cell],
+                 keep_clear: list[Cell]) -> None:
+        from robot_stack.navigation.moving import MovingObstacles
+
+        self._rng = np.random.default_rng(seed)
+        self._movers = MovingObstacles.spawn(np.asarray(grid.occupied), count, self._rng, avoid=avoid,
+                                             keep_clear=keep_clear)
+
+    def cells(self) -> tuple[Cell, ...]:
+        return tuple(self._movers.cells())
+
+    def step(self, robot_cell: Cell) -> None:
+        self._movers.step(robot_cell, self._rng)
+
+
+def build_obstacles(cfg: RuntimeConfig, grid: GridMap, sink: TelemetrySink) -> ObstacleFeed:
+    m = cfg.mission
+    if m.obstacle_source == "simulated" and m.moving_obstacles > 0:
+        return SimulatedObstacles(grid, m.moving_obstacles, m.obstacle_seed, [m.start], list(m.goals))
+    if m.obstacle_source == "topic":
+        from robot_stack.input_topics import TopicObstacles
+
+        return TopicObstacles(sink, cfg.robot.id, grid)
+    return NoObstacles()
+
+
+# ------------------------------------------------------------------------------------------
+# the mission
+
+@dataclass
+class Runtime:
+    """Everything one mission needs, built but not yet started."""
+
+    config: RuntimeConfig
+    grid: GridMap
+    policy: Policy
+    driver: MotorDriver
+    sink: TelemetrySink
+    loop: ControlLoop
+    navigator: Navigator
+    context: DriverContext
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def build_runtime(cfg: RuntimeConfig, *, clock: Clock | None = None, sink: TelemetrySink | None = None,
+                  policy: Policy | None = None, telemetry: bool = True,
+                  on_tick: Callable[[ControlLoop], None] | None = None) -> Runtime:
+    """Build the runtime from config. The policy is loaded and verified here (before arming)."""
+    clock = clock or MonotonicClock()
+    grid = load_grid(cfg)
+    policy = policy or POLICIES[cfg.policy.kind](cfg, grid)
+    start = start_pose(cfg, grid)
+    ctx = DriverContext(clock, start)
+    driver = build_driver(cfg, ctx)
+    sink = sink or build_sink(cfg, telemetry)
+    try:
+        geometry, limits = geometry_of(cfg), twist_limits_of(cfg)
+        mo = cfg.motion
+        r = cfg.robot
+        executor = MotionExecutor(grid, MotionParams(
+            r.max_linear_speed_m_s, r.max_angular_speed_rad_s, r.max_linear_accel_m_s2,
+            r.max_angular_accel_rad_s2, mo.heading_gain_1_s, mo.heading_tolerance_rad,
+            mo.cross_track_gain_1_m, mo.stop_tolerance_m, mo.turn_slowdown_rad,
+            hold_s=grid.cell_size_m / r.max_linear_speed_m_s))
+        navigator = Navigator(grid, cfg.mission.goals, policy, executor, build_obstacles(cfg, grid, sink))
+        e = cfg.ekf
+        noise = EkfNoise(e.wheel_var_per_m, e.wheel_floor_std_m, e.gyro_std_rad_s, e.gyro_bias_walk_rad_s2,
+                         e.initial_pos_std_m, e.initial_yaw_std_rad, e.initial_bias_std_rad_s)
+        # odometry implying wheels 50 % faster than their limit is a glitch, not motion
+        ekf = WheelOdometryEkf(geometry, noise, start,
+                               max_wheel_speed_rad_s=1.5 * r.max_wheel_speed_rad_s + 5.0)
+        plant = ctx.plant
+        gyro = plant.gyro_rate_rad_s if (plant is not None and e.use_gyro) else None
+        ground_truth = (lambda: plant.pose) if plant is not None else None
+        s = cfg.safety
+        safety = LoopSafety(s.feedback_timeout_s, cfg.mission.max_duration_s, s.max_decision_s)
+        loop = ControlLoop(driver=driver, estimator=ekf, navigator=navigator,
+                           limiter=SpeedLimiter(geometry, limits), clock=clock, sink=sink,
+                           rate_hz=cfg.loop.rate_hz, safety=safety,
+                           geometry=geometry, energy_params=robot_params_of(cfg), gyro=gyro,
+                           ground_truth=ground_truth, on_tick=on_tick)
+    except BaseException:
+        sink.close()
+        raise
+    return Runtime(cfg, grid, policy, driver, sink, loop, navigator, ctx)
+
+
+def mission_record(rt: Runtime, t_s: float, planned: list[Cell]) -> MissionRecord:
+    cfg, grid = rt.config, rt.grid
+    spec = cfg.mission.map
+    from robot_stack.navigation.presets import PRESETS
+
+    if spec not in PRESETS and not spec.startswith("random:"):
+        spec = str(cfg.resolve(spec))
+    return MissionRecord(t_s=t_s, robot_id=cfg.robot.id, map_spec=spec, map_seed=cfg.mission.map_seed,
+                         cell_size_m=grid.cell_size_m, origin_x_m=grid.origin_xy_m[0],
+                         origin_y_m=grid.origin_xy_m[1], start=cfg.mission.start, goal=cfg.mission.goals[-1],
+                         planned_cells=[v for c in planned for v in c],
+                         policy=rt.policy.spec.name or cfg.policy.kind, loop_rate_hz=cfg.loop.rate_hz)
+
+
+@contextlib.contextmanager
+def stop_on_signals(loop: ControlLoop) -> Iterator[None]:
+    """While inside: SIGINT/SIGTERM ask `loop` to stop (the loop sends the stop to the drive);
+    a second SIGINT raises KeyboardInterrupt at once. Previous handlers are restored after.
+    Only from the main thread (Python delivers signals there)."""
+    seen: list[int] = []
+
+    def handler(signum: int, _frame: FrameType | None) -> None:
+        name = signal.Signals(signum).name
+        if seen and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        seen.append(signum)
+        loop.request_stop(StopCause.SIGNAL, name)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
+
+
+def run_mission(rt: Runtime, planned: list[Cell] | None = None, handle_signals: bool = True) -> LoopResult:
+    """Open and arm the drive, run the loop, and always stop, disable and close the drive and
+    the sink. Raises DriverError if the drive cannot be opened or armed."""
+    loop = rt.loop
+    signals = stop_on_signals(loop) if handle_signals else contextlib.nullcontext()
+    from robot_stack.input_topics import subscribe_estop
+
+    # keep the subscriber referenced for the whole mission
+    rt.extras["estop_subscriber"] = subscribe_estop(
+        rt.sink, rt.config.robot.id, lambda why: loop.request_stop(StopCause.ESTOP, why))
+    try:
+        with signals:
+            rt.driver.open()
+            rt.driver.enable()
+            rt.sink.publish("mission", mission_record(rt, rt.loop.clock.now(), planned or []))
+            return loop.run()
+    finally:
+        rt.driver.stop()
+        with contextlib.suppress(DriverError):
+            rt.driver.disable()
+        rt.driver.close()
+        rt.sink.close()

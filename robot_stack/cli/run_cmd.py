@@ -1,0 +1,80 @@
+"""`robot-stack run`: the onboard runtime, from one deployment config (docs/runtime.md).
+
+Never imports torch (a test checks `sys.modules`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from typing import Any
+
+EPILOG = """\
+examples:
+  robot-stack run --config deploy/config/sim.toml                 # all in one process
+  robot-stack sim-firmware --protocol odrive-can                  # terminal 1: prints {"link": ...}
+  robot-stack run --config deploy/config/hil-odrive.toml --link /dev/pts/N   # terminal 2
+  robot-stack run --config deploy/config/robot-odrive.toml        # on the robot (SocketCAN can0)
+SIGINT/SIGTERM stop the wheels before the process exits. Exit status: 0 goal reached or stopped
+by a signal / e-stop, 1 stopped for another reason (fault, stale feedback, time limit, ...),
+2 bad input (config, artifact, map).
+"""
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = EPILOG
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.add_argument("--config", required=True, metavar="FILE", help="deployment TOML file")
+    parser.add_argument("--link", metavar="PATH",
+                        help="override the driver's link: the CAN channel (odrive-can) or the serial port "
+                        "(roboclaw-serial), e.g. the pty that sim-firmware printed")
+    parser.add_argument("--policy", choices=("onnx", "astar", "lattice"),
+                        help="override [policy] kind (planner-backed policies for comparison)")
+    parser.add_argument("--no-telemetry", action="store_true", help="do not open a zenoh session")
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
+
+
+def apply_overrides(cfg: Any, link: str | None, policy: str | None) -> Any:
+    """The config with the command line's --link / --policy applied."""
+    driver = cfg.driver
+    if link:
+        driver = dataclasses.replace(driver, odrive=dataclasses.replace(driver.odrive, channel=link),
+                                     roboclaw=dataclasses.replace(driver.roboclaw, port=link))
+    pol = dataclasses.replace(cfg.policy, kind=policy) if policy else cfg.policy
+    return dataclasses.replace(cfg, driver=driver, policy=pol)
+
+
+def result_dict(result: Any) -> dict[str, Any]:
+    est = result.estimate
+    return {"stop_cause": str(result.cause), "reason": result.reason,
+            "reached_goal": str(result.cause) == "goal_reached", "loop_ticks": result.ticks,
+            "loop_overruns": result.overruns, "deadline_misses": result.deadline_misses,
+            "duration_s": result.duration_s, "decisions": result.decisions,
+            "distance_m": result.distance_m, "energy": result.energy,
+            "final_pose": None if est is None else [est.pose.x_m, est.pose.y_m, est.pose.yaw_rad]}
+
+
+def run(args: argparse.Namespace) -> int:
+    from firmware_interface.types import DriverError
+    from robot_stack.app import build_runtime, run_mission
+    from robot_stack.config import load_config
+    from robot_stack.errors import UserInputError
+    from robot_stack.safety import StopCause
+
+    cfg = apply_overrides(load_config(args.config), args.link, args.policy)
+    rt = build_runtime(cfg, telemetry=not args.no_telemetry)
+    try:
+        result = run_mission(rt)
+    except DriverError as exc:
+        raise UserInputError(f"{args.config}: [driver] {cfg.driver.kind}: {exc}") from None
+    out = result_dict(result)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"stopped: {out['stop_cause']} ({out['reason']}); {out['loop_ticks']} ticks, "
+              f"{out['loop_overruns']} overruns, {out['decisions']} decisions, "
+              f"{out['distance_m']:.2f} m in {out['duration_s']:.1f} s", file=sys.stderr)
+    ok = (StopCause.GOAL_REACHED, StopCause.SIGNAL, StopCause.ESTOP)
+    return 0 if result.cause in ok else 1
