@@ -1,0 +1,141 @@
+"""The observation encoder: the one function that turns a robot's situation into policy input.
+
+Training (`training/vec_env.py`, N environments at once) and the robot runtime (N = 1) both call
+`encode`, so a policy sees the same numbers on the robot as in training. numpy only.
+
+Layout of one observation row (float32), in this order, each part present only if its feature
+is named in `ObservationSpec.features`:
+
+- "occupancy": a `window` × `window` patch of the static map centred on the robot, row-major
+  with the patch's row 0 at the bottom (y - r) and column 0 at the left (x - r); 1 = blocked or
+  outside the map, 0 = free.
+- "moving": the same patch for moving obstacles (1 where a mover stands).
+- "goal": (goal_x - x, goal_y - y) / scale, scale = max(width, height) of the map (cells).
+- "heading": (cos yaw, sin yaw) of the heading index (yaw = h · 45°).
+- "geodesic": for the eight neighbours along headings 0..7, d(here) - d(neighbour) clipped to
+  [-1.5, 1.5] (d = geodesic cells-to-goal on the static map; +1 means the neighbour is one step
+  closer), -2 for a blocked/unreachable neighbour; then d(here) / scale (-1 if unreachable).
+  These hints come from the static map only (the runtime has the same map), never from movers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_stack.errors import UserInputError
+from robot_stack.navigation.actions import HEADING_DELTAS
+
+FEATURES = ("occupancy", "moving", "goal", "heading", "geodesic")
+_FEATURE_SIZES = {"goal": 2, "heading": 2, "geodesic": 9}
+
+
+@dataclass(frozen=True)
+class ObservationSpec:
+    """Which features make up an observation, and the local window size (cells, odd)."""
+
+    features: tuple[str, ...] = ("occupancy", "goal", "heading", "geodesic")
+    window: int = 7
+
+    def __post_init__(self) -> None:
+        unknown = [f for f in self.features if f not in FEATURES]
+        if unknown:
+            raise UserInputError(f"observation.features: unknown feature(s) {unknown} (known: {FEATURES})")
+        if not self.features:
+            raise UserInputError("observation.features: at least one feature is needed")
+        if self.window < 1 or self.window % 2 == 0:
+            raise UserInputError(f"observation.window: must be a positive odd number, got {self.window}")
+        # Canonical order, so two specs with the same features encode identically.
+        object.__setattr__(self, "features", tuple(f for f in FEATURES if f in self.features))
+
+    @property
+    def size(self) -> int:
+        """Length of one observation row."""
+        return sum(self.window**2 if f in ("occupancy", "moving") else _FEATURE_SIZES[f]
+                   for f in self.features)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"features": list(self.features), "window": self.window, "size": self.size,
+                "dtype": "float32", "goal_scale": "max(width, height)"}
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> ObservationSpec:
+        return cls(features=tuple(data["features"]), window=int(data["window"]))
+
+
+def _window_offsets(window: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    r = window // 2
+    dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
+    return dx.ravel().astype(np.int64), dy.ravel().astype(np.int64)
+
+
+def _gather(grid: NDArray[Any], xs: NDArray[np.int64], ys: NDArray[np.int64],
+            fill: float) -> NDArray[np.float64]:
+    """grid[..., ys, xs] per row, with `fill` outside the map. xs, ys: (N, M)."""
+    h, w = grid.shape[-2:]
+    inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
+    cx, cy = np.clip(xs, 0, w - 1), np.clip(ys, 0, h - 1)
+    if grid.ndim == 2:
+        vals = grid[cy, cx]
+    else:
+        vals = grid[np.arange(xs.shape[0])[:, None], cy, cx]
+    return np.where(inside, vals, fill).astype(np.float64)
+
+
+def encode(spec: ObservationSpec, occupied: NDArray[np.bool_], xy: NDArray[np.integer[Any]],
+           goal: NDArray[np.integer[Any]], heading: NDArray[np.integer[Any]],
+           movers: NDArray[np.integer[Any]] | None = None,
+           geodesic: NDArray[np.floating[Any]] | None = None) -> NDArray[np.float32]:
+    """Encode N situations at once; returns an (N, spec.size) float32 array.
+
+    occupied: (H, W) shared static map or (N, H, W) one per row, indexed [y, x].
+    xy, goal: (N, 2) cells (x, y). heading: (N,) heading indices 0..7.
+    movers: (N, K, 2) moving-obstacle cells (required if "moving" is a feature; K may be 0).
+    geodesic: (H, W) or (N, H, W) cells-to-goal on the static map, inf where unreachable
+    (required if "geodesic" is a feature; see `robot_stack.navigation.planners`).
+    Raises ValueError if a required input is missing. Pure; does not block.
+    """
+    xy = np.asarray(xy, dtype=np.int64).reshape(-1, 2)
+    goal = np.asarray(goal, dtype=np.int64).reshape(-1, 2)
+    heading = np.asarray(heading, dtype=np.int64).reshape(-1)
+    n = xy.shape[0]
+    h, w = occupied.shape[-2:]
+    scale = float(max(h, w))
+    parts: list[NDArray[np.float64]] = []
+    if "occupancy" in spec.features or "moving" in spec.features:
+        ox, oy = _window_offsets(spec.window)
+        xs, ys = xy[:, :1] + ox[None, :], xy[:, 1:] + oy[None, :]
+    if "occupancy" in spec.features:
+        parts.append(_gather(occupied, xs, ys, fill=1.0))
+    if "moving" in spec.features:
+        if movers is None:
+            raise ValueError("the 'moving' feature needs mover positions")
+        patch = np.zeros((n, spec.window, spec.window))
+        m = np.asarray(movers, dtype=np.int64).reshape(n, -1, 2)
+        r = spec.window // 2
+        rel = m - xy[:, None, :] + r
+        inside = np.all((rel >= 0) & (rel < spec.window), axis=2)
+        rows, ks = np.nonzero(inside)
+        patch[rows, rel[rows, ks, 1], rel[rows, ks, 0]] = 1.0
+        parts.append(patch.reshape(n, -1))
+    if "goal" in spec.features:
+        parts.append((goal - xy).astype(np.float64) / scale)
+    if "heading" in spec.features:
+        yaw = heading * (np.pi / 4.0)
+        parts.append(np.stack([np.cos(yaw), np.sin(yaw)], axis=1))
+    if "geodesic" in spec.features:
+        if geodesic is None:
+            raise ValueError("the 'geodesic' feature needs the geodesic distance field")
+        here = _gather(geodesic, xy[:, :1], xy[:, 1:], fill=np.inf)
+        nx = xy[:, :1] + HEADING_DELTAS[None, :, 0]
+        ny = xy[:, 1:] + HEADING_DELTAS[None, :, 1]
+        there = _gather(geodesic, nx, ny, fill=np.inf)
+        with np.errstate(invalid="ignore"):
+            diff = np.clip(here - there, -1.5, 1.5)
+        diff = np.where(np.isfinite(there) & np.isfinite(here), diff, -2.0)
+        dist = np.where(np.isfinite(here), here / scale, -1.0)
+        parts.append(np.concatenate([diff, dist], axis=1))
+    return np.concatenate(parts, axis=1).astype(np.float32)

@@ -1,0 +1,75 @@
+"""Subcommands of the training half (`robot-stack train|eval|compare|export`) and their shared
+environment options. Torch is imported inside each command's `run`, never here."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+from pathlib import Path
+
+from robot_stack.errors import UserInputError
+
+
+def add_env_arguments(parser: argparse.ArgumentParser, with_observation: bool = True) -> None:
+    g = parser.add_argument_group("environment")
+    g.add_argument("--env", default=None,
+                   help="paper-env1 | paper-env2 | random:WxH:N | a map file (default: paper-env1, or the "
+                        "policy's own for eval)")
+    g.add_argument("--map-seed", type=int, default=None, help="seed of the map itself (default 0)")
+    g.add_argument("--mode", choices=("known", "fixed", "maps"), default=None,
+                   help="known: random start/goal on one map (default); fixed: the map's own start/goal; "
+                        "maps: a new random map each episode (default for random:WxH:N)")
+    g.add_argument("--moving", type=int, default=None, metavar="K", help="number of moving obstacles")
+    g.add_argument("--max-steps", type=int, default=None, help="episode step limit (Table 2: 200)")
+    if with_observation:
+        g.add_argument("--action-set", choices=("grid4", "grid5", "grid8", "diffdrive"), default="grid4")
+        g.add_argument("--reward", choices=("eq13", "table2", "eq7"), default="table2")
+        g.add_argument("--features", default="occupancy,goal,heading,geodesic",
+                       help="observation features, comma separated (occupancy, moving, goal, heading, "
+                            "geodesic); 'moving' is added automatically when --moving > 0")
+        g.add_argument("--window", type=int, default=7, help="local occupancy window (cells, odd)")
+
+
+def env_config_from_args(args: argparse.Namespace, base: dict[str, object] | None = None,
+                         observation: object = None, action_set: str | None = None):  # type: ignore[no-untyped-def]
+    """EnvConfig from the options, falling back to `base` (a manifest's env) then defaults."""
+    from robot_stack.navigation.observation import ObservationSpec
+    from training.vec_env import EnvConfig
+
+    base = base or {}
+    spec = args.env or str(base.get("map", "paper-env1"))
+    moving = args.moving if args.moving is not None else int(base.get("moving", 0))  # type: ignore[call-overload]
+    if moving < 0:
+        raise UserInputError(f"--moving: must be >= 0, got {moving}")
+    mode = args.mode or (str(base["mode"]) if "mode" in base and args.env is None
+                         else ("maps" if spec.startswith("random:") else "known"))
+    if observation is None:
+        features = [f.strip() for f in args.features.split(",") if f.strip()]
+        if moving and "moving" not in features:
+            features.append("moving")
+        observation = ObservationSpec(features=tuple(features), window=args.window)
+    map_seed = args.map_seed if args.map_seed is not None else int(base.get("map_seed", 0))  # type: ignore[call-overload]
+    max_steps = args.max_steps if args.max_steps is not None else int(base.get("max_steps", 200))  # type: ignore[call-overload]
+    cfg = EnvConfig(map=spec, map_seed=map_seed, mode=mode, moving=moving,
+                    action_set=action_set or getattr(args, "action_set", "grid4"),
+                    observation=observation,  # type: ignore[arg-type]
+                    reward=str(base.get("reward", getattr(args, "reward", "table2"))), max_steps=max_steps)
+    from training import maps
+
+    maps.resolve(cfg.map, cfg.map_seed)  # fail early with the map's own message
+    return cfg
+
+
+def writable_dir(path: str) -> Path:
+    """Create `path` if needed and prove it is writable; UserInputError otherwise."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            (out / ".write-test").unlink()
+        raise UserInputError(f"--out {path}: cannot write there ({exc.strerror or exc})") from None
+    return out

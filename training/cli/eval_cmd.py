@@ -1,0 +1,48 @@
+"""`robot-stack eval`: run an exported policy (policy.onnx via onnxruntime, not torch) on held-out
+episodes and report the paper's objectives, success with its Wilson interval, SPL and the
+optimality gap to the heading-lattice optimum."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from robot_stack.errors import UserInputError
+from training.cli import add_env_arguments, env_config_from_args
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", required=True, help="directory with policy.onnx and manifest.json")
+    add_env_arguments(parser, with_observation=False)
+    parser.add_argument("--episodes", type=int, default=1000, help="held-out episodes (default 1000)")
+    parser.add_argument("--seed", type=int, default=12345, help="seed of the held-out episodes")
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+
+
+def run(args: argparse.Namespace) -> int:
+    from robot_stack.artifact import load_manifest
+
+    if args.episodes <= 0:
+        raise UserInputError(f"--episodes: must be positive, got {args.episodes}")
+    policy_dir = Path(args.policy)
+    manifest = load_manifest(policy_dir / "manifest.json")
+    env_cfg = env_config_from_args(args, base=manifest.env, observation=manifest.observation_spec,
+                                   action_set=manifest.actions.name)
+    if env_cfg.moving and "moving" not in manifest.observation_spec.features:
+        raise UserInputError(f"{policy_dir / 'manifest.json'}: this policy does not observe moving "
+                             f"obstacles (features {list(manifest.observation_spec.features)}); --moving "
+                             "needs a policy trained with them")
+    from training.evaluate import evaluate_policy
+
+    report = evaluate_policy(policy_dir, env_cfg, args.episodes, args.seed)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        lo, hi = report["success_ci95"]
+        print(f"{env_cfg.map} ({env_cfg.mode}, {env_cfg.moving} movers): {report['episodes']} episodes, "
+              f"success {report['success_rate']:.3f} [{lo:.3f}, {hi:.3f}], collisions "
+              f"{report['collision_rate']:.3f}, SPL {report['spl']:.3f}, path {report['path_distance_m']} m, "
+              f"time {report['travel_time_s']} s, energy {report['energy']}, optimality gap "
+              f"{report['optimality_gap']}, decision {report['decision_us_p50']:.1f} µs")
+    return 0

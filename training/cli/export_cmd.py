@@ -1,0 +1,66 @@
+"""`robot-stack export`: turn a training checkpoint (checkpoint.pt) into policy.onnx + manifest.json.
+
+The checkpoint is loaded with `torch.load(weights_only=True)`: tensors, numbers and the JSON
+config string only, never arbitrary pickled objects."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from robot_stack.errors import UserInputError
+from training.cli import writable_dir
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--checkpoint", required=True, help="checkpoint.pt written by robot-stack train")
+    parser.add_argument("--out", required=True, help="directory for policy.onnx and manifest.json")
+    parser.add_argument("--json", action="store_true", help="print the manifest's hash and parity as JSON")
+
+
+def run(args: argparse.Namespace) -> int:
+    import pickle
+
+    import torch
+
+    ckpt = Path(args.checkpoint)
+    if not ckpt.is_file():
+        raise UserInputError(f"--checkpoint {ckpt}: no such file")
+    try:
+        state = torch.load(ckpt, map_location="cpu", weights_only=True)
+        meta = json.loads(state["config_json"])
+    except (pickle.UnpicklingError, RuntimeError, KeyError, EOFError, json.JSONDecodeError) as exc:
+        raise UserInputError(f"{ckpt}: not a robot-stack checkpoint ({str(exc).splitlines()[0][:120]})") from None
+    out = writable_dir(args.out)
+
+    from robot_stack.navigation.observation import ObservationSpec
+    from training.export import export_artifact, parity
+    from training.networks import QNetwork
+    from training.pipeline import sample_observations
+    from training.presets import get_preset
+    from training.trainer import TrainConfig
+    from training.vec_env import EnvConfig, VecGridEnv
+
+    agent_cfg = get_preset(meta["algo"], **{k: tuple(v) if k == "hidden" else v
+                                            for k, v in meta["agent"].items()})
+    e = meta["env"]
+    env_cfg = EnvConfig(map=e["map"], map_seed=e["map_seed"], mode=e["mode"], moving=e["moving"],
+                        action_set=e["action_set"], observation=ObservationSpec.from_json(meta["observation"]),
+                        reward=e["reward"], max_steps=e["max_steps"], map_pool=e["map_pool"])
+    cfg = TrainConfig(algo=meta["algo"], agent=agent_cfg, env=env_cfg, seed=meta["seed"], n_envs=meta["n_envs"])
+    net = QNetwork(env_cfg.observation.size, VecGridEnv.action_count(env_cfg.action_set), agent_cfg.hidden,
+                   agent_cfg.dueling)
+    net.load_state_dict(state["q"])
+    obs = sample_observations(cfg)
+    manifest = export_artifact(net, obs, out, observation=env_cfg.observation.to_json(),
+                               action_set=VecGridEnv.action_table(env_cfg.action_set), env=env_cfg.to_json(),
+                               algorithm={"name": meta["algo"], "seed": meta["seed"],
+                                          "hyperparameters": meta["agent"], "n_envs": meta["n_envs"],
+                                          "budget": meta["budget"]})
+    same, diff = parity(net, out / "policy.onnx", obs)
+    summary = {"onnx": str(out / "policy.onnx"), "sha256": manifest.onnx_sha256, "parity_argmax_equal": same,
+               "parity_max_abs_diff": diff, "observations": len(obs)}
+    print(json.dumps(summary) if args.json else
+          f"exported {out / 'policy.onnx'} (sha256 {manifest.onnx_sha256[:12]}…, parity max |ΔQ| {diff:.1e})")
+    return 0

@@ -1,0 +1,178 @@
+"""One DQN agent with switchable parts; the named variants are configurations (presets.py).
+
+Parts, each a field of `DQNConfig`:
+- double Q (van Hasselt et al. 2016): the online net picks a′, the target net values it;
+- dueling head (Wang et al. 2016), see networks.py;
+- prioritized replay with α and β annealed to 1 (Schaul et al. 2016), and n-step returns,
+  see replay.py;
+- exploration by ε-greedy (Table 3 schedule) or by decaying Gaussian noise on the Q-values
+  (the paper's Eq. 6: A = argmax_a Q(s, a) + N(0, σ_t²)); the noise is scaled by each state's
+  Q spread (max − min over actions) so σ_t is unitless and means the same at any reward scale;
+- the learning rate α_t of Eq. 5 that shrinks with reward variance (schedules.adaptive_lr);
+- potential-based reward shaping R̂ = R + λ(γΦ(s′) − Φ(s)) (Ng et al. 1999; applied by the
+  trainer, which knows Φ);
+- target network sync, hard every `target_every` gradient steps or Polyak with rate τ;
+- Huber loss and gradient-norm clipping.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from numpy.typing import NDArray
+
+from training.networks import QNetwork
+from training.replay import Batch
+from training.schedules import adaptive_lr
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """Every switch and hyper-parameter of the agent (defaults: Tables 2–3 where they fit)."""
+
+    double: bool = False  # double Q-learning target
+    dueling: bool = False  # dueling head
+    prioritized: bool = False  # prioritized replay (sum tree)
+    per_alpha: float = 0.6  # PER priority exponent α
+    per_beta0: float = 0.4  # PER importance exponent β at the start, annealed to 1
+    n_step: int = 1  # n-step returns
+    exploration: str = "epsilon"  # "epsilon" (Table 3) or "gaussian" (Eq. 6)
+    eps_start: float = 1.0  # ε at episode 0
+    eps_end: float = 0.01  # ε floor
+    eps_decay: float = 0.005  # multiplicative decay of ε per finished episode (Table 3)
+    noise_sigma0: float = 1.0  # Eq. 6 σ at the start, in units of the state's Q spread
+    noise_sigma_end: float = 0.0  # σ floor
+    noise_decay: float = 0.005  # multiplicative decay of σ per finished episode
+    adaptive_lr: bool = False  # Eq. 5's α_t from reward variance
+    lr_kappa: float = 2.0  # sensitivity of α_t to the normalised reward variance
+    shaping: bool = False  # potential-based shaping with Φ = −geodesic distance / scale
+    shaping_lambda: float = 1.0  # λ of Eq. 5 (in units of the reward scale per map-size step)
+    target_update: str = "hard"  # "hard" or "polyak"
+    target_every: int = 250  # gradient steps between hard syncs
+    tau: float = 0.005  # Polyak rate
+    grad_clip: float = 10.0  # max gradient norm (0 = off)
+    lr: float = 1e-3  # Adam learning rate α_0 (Table 3)
+    gamma: float = 0.99  # discount (Table 3)
+    batch_size: int = 64  # minibatch (Table 3)
+    buffer_size: int = 10_000  # replay capacity in transitions (Table 3)
+    hidden: tuple[int, ...] = (256, 256)  # MLP widths
+    learning_starts: int = 1_000  # transitions collected before the first update
+    train_every: int = 1  # vector steps between gradient phases
+    gradient_steps: int = 1  # gradient steps per phase
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+
+@dataclass
+class UpdateStats:
+    loss: float = 0.0
+    q_mean: float = 0.0
+    lr: float = 0.0
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+class DQNAgent:
+    """Online and target Q-networks, the optimiser and the exploration rule."""
+
+    def __init__(self, obs_size: int, n_actions: int, config: DQNConfig) -> None:
+        self.config, self.n_actions = config, n_actions
+        self.q = QNetwork(obs_size, n_actions, config.hidden, config.dueling)
+        self.target = copy.deepcopy(self.q)
+        for p in self.target.parameters():
+            p.requires_grad_(False)
+        self.optimizer = torch.optim.Adam(self.q.parameters(), lr=config.lr)
+        self.reward_var = 0.0  # EMA of the normalised minibatch reward variance (Eq. 5)
+        self.updates = 0
+
+    # -- acting ---------------------------------------------------------------------------
+    def q_values(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        with torch.no_grad():
+            return self.q(torch.from_numpy(obs)).numpy()
+
+    def act(self, obs: NDArray[np.float32], explore: float, rng: np.random.Generator) -> NDArray[np.int64]:
+        """Actions for a batch of observations; `explore` is ε or σ_t (see `exploration`)."""
+        q = self.q_values(obs)
+        n = q.shape[0]
+        if self.config.exploration == "gaussian":
+            spread = np.maximum(q.max(axis=1, keepdims=True) - q.min(axis=1, keepdims=True), 1e-3)
+            return np.argmax(q + explore * spread * rng.standard_normal(q.shape), axis=1).astype(np.int64)
+        greedy = np.argmax(q, axis=1)
+        random = rng.integers(0, self.n_actions, size=n)
+        return np.where(rng.random(n) < explore, random, greedy).astype(np.int64)
+
+    def exploration_value(self, episodes: int) -> float:
+        c = self.config
+        if c.exploration == "gaussian":
+            return max(c.noise_sigma_end, c.noise_sigma0 * (1.0 - c.noise_decay) ** episodes)
+        return max(c.eps_end, c.eps_start * (1.0 - c.eps_decay) ** episodes)
+
+    # -- learning -------------------------------------------------------------------------
+    def update(self, batch: Batch) -> tuple[UpdateStats, NDArray[np.float32]]:
+        """One gradient step on a minibatch; returns stats and the TD errors (for PER)."""
+        c = self.config
+        obs = torch.from_numpy(batch.obs)
+        actions = torch.from_numpy(batch.actions)
+        returns = torch.from_numpy(batch.returns)
+        next_obs = torch.from_numpy(batch.next_obs)
+        discount = torch.from_numpy(batch.discount)
+        weights = torch.from_numpy(batch.weights)
+
+        q = self.q(obs).gather(1, actions[:, None]).squeeze(1)
+        with torch.no_grad():
+            q_next_target = self.target(next_obs)
+            if c.double:
+                a_next = self.q(next_obs).argmax(dim=1, keepdim=True)
+                q_next = q_next_target.gather(1, a_next).squeeze(1)
+            else:
+                q_next = q_next_target.max(dim=1).values
+            y = returns + discount * q_next
+        td = y - q.detach()
+        loss = (weights * F.smooth_l1_loss(q, y, reduction="none")).mean()
+
+        lr = c.lr
+        if c.adaptive_lr:
+            # Rewards arrive divided by the scheme's scale (trainer), so the variance is unitless.
+            var = float(batch.returns.var())
+            self.reward_var = 0.99 * self.reward_var + 0.01 * var
+            lr = adaptive_lr(c.lr, self.reward_var, c.lr_kappa)
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
+
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()  # type: ignore[no-untyped-call]
+        if c.grad_clip > 0:
+            torch.nn.utils.clip_grad_norm_(self.q.parameters(), c.grad_clip)
+        self.optimizer.step()
+        self.updates += 1
+        self._sync_target()
+        return (UpdateStats(float(loss.detach()), float(q.detach().mean()), lr), td.numpy())
+
+    def _sync_target(self) -> None:
+        c = self.config
+        if c.target_update == "polyak":
+            with torch.no_grad():
+                for p_t, p in zip(self.target.parameters(), self.q.parameters(), strict=True):
+                    p_t.mul_(1.0 - c.tau).add_(p, alpha=c.tau)
+        elif self.updates % c.target_every == 0:
+            self.target.load_state_dict(self.q.state_dict())
+
+    # -- checkpoints (tensors only; load with weights_only=True) --------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {"q": self.q.state_dict(), "target": self.target.state_dict(),
+                "optimizer": self.optimizer.state_dict(), "updates": self.updates,
+                "reward_var": self.reward_var}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.q.load_state_dict(state["q"])
+        self.target.load_state_dict(state["target"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.updates = int(state["updates"])
+        self.reward_var = float(state["reward_var"])

@@ -1,0 +1,174 @@
+"""Honest evaluation: held-out episodes, the exported ONNX file through onnxruntime, paper objectives.
+
+`evaluate` runs `episodes` episodes in parallel (one per environment copy, each env's first
+episode only) on the evaluation split (start/goal pairs or maps never drawn in training, see
+training/maps.py), greedily. A successful episode's cell path is turned into the trajectory
+the robot drives (`cells_to_trajectory`) and scored on the paper's objectives; its scalar
+cost is compared with the heading-lattice optimum for the same start, heading and goal.
+
+Report fields (robot-stack eval --json): episodes, success_rate, success_ci95 (Wilson),
+collision_rate, spl, path_distance_m, travel_time_s, energy (means over successes),
+optimality_gap (mean relative excess cost over the lattice optimum, over successes),
+decision_us_p50 (one observation encoded and one inference, batch 1).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_stack.artifact import Manifest, load_manifest, verify_onnx
+from robot_stack.errors import UserInputError
+from robot_stack.navigation.grid import GridMap
+from robot_stack.navigation.metrics import ObjectiveWeights, score_trajectory, spl, wilson_interval
+from robot_stack.navigation.observation import encode
+from robot_stack.navigation.planners import lattice_plan
+from robot_stack.navigation.trajectory import cells_to_trajectory
+from training.vec_env import EnvConfig, VecGridEnv
+
+# decide(env, obs) -> actions for every env copy; the env exposes the true state for planners.
+Decide = Callable[[VecGridEnv, NDArray[np.float32]], NDArray[np.int64]]
+MAX_GAP_EPISODES = 300  # lattice optimum computed for at most this many successes (it is slow)
+
+
+class OnnxPolicy:
+    """An exported artifact run with onnxruntime (1 intra-op thread), acting by argmax."""
+
+    def __init__(self, policy_dir: Path) -> None:
+        from training.export import onnx_session
+
+        manifest_path = policy_dir / "manifest.json"
+        if not policy_dir.is_dir():
+            raise UserInputError(f"--policy: {policy_dir} is not a directory")
+        self.manifest: Manifest = load_manifest(manifest_path)
+        self.session = onnx_session(verify_onnx(self.manifest, manifest_path))
+        self.input_name = self.manifest.input_name
+
+    def q_values(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        return np.asarray(self.session.run(None, {self.input_name: obs})[0])
+
+    def __call__(self, env: VecGridEnv, obs: NDArray[np.float32]) -> NDArray[np.int64]:
+        return np.argmax(self.q_values(obs), axis=1).astype(np.int64)
+
+    def decision_us(self, env: VecGridEnv, samples: int = 500) -> float:
+        """Median µs of one robot decision: encode one observation, run the net, argmax."""
+        times = []
+        for i in range(min(samples, env.n)):
+            t0 = time.perf_counter()
+            o = encode(env.spec, env.occupied[i], env.xy[i:i + 1], env.goal[i:i + 1],
+                       env.heading[i:i + 1], env.movers[i:i + 1], env.geo[i])
+            int(np.argmax(self.q_values(o)))
+            times.append(time.perf_counter() - t0)
+        return float(np.median(times) * 1e6)
+
+
+@dataclass
+class Episodes:
+    """Per-episode records of one evaluation."""
+
+    success: NDArray[np.bool_]
+    collided: NDArray[np.bool_]
+    paths: list[list[tuple[int, int]]]
+    shortest_cells: NDArray[np.float64]
+    taken_cells: NDArray[np.float64]
+    start_heading: NDArray[np.int64]
+    grids: list[GridMap]
+    rewards: NDArray[np.float64]
+    decision_us: list[float] = field(default_factory=list)
+
+
+def run_episodes(env_cfg: EnvConfig, decide: Decide, episodes: int, seed: int,
+                 on_start: Callable[[VecGridEnv], None] | None = None) -> tuple[Episodes, VecGridEnv]:
+    """Run `episodes` held-out episodes (one per env copy) with `decide`; returns records and env."""
+    env = VecGridEnv(env_cfg, episodes, seed=seed, split="eval")
+    obs = env.reset()
+    if on_start is not None:
+        on_start(env)
+    n = episodes
+    start_heading = env.heading.copy()
+    shortest = env.geo[np.arange(n), env.start[:, 1], env.start[:, 0]].copy()
+    grids = [GridMap(env.occupied[i], env.base_map.cell_size_m, env.base_map.origin_xy_m,
+                     tuple(env.start[i]), tuple(env.goal[i])) for i in range(n)]  # type: ignore[arg-type]
+    trace = [env.xy.copy()]
+    active = np.ones(n, dtype=bool)
+    success = np.zeros(n, dtype=bool)
+    collided = np.zeros(n, dtype=bool)
+    taken = np.zeros(n)
+    rewards = np.zeros(n)
+    lengths = np.zeros(n, dtype=np.int64)
+    for _ in range(env_cfg.max_steps):
+        before = env.xy.copy()
+        res = env.step(decide(env, obs))
+        moved = np.linalg.norm(res.xy_after - before, axis=1)
+        taken += np.where(active, moved, 0.0)
+        rewards += np.where(active, res.reward, 0.0)
+        ended = res.terminated | res.truncated
+        success |= active & res.reached
+        collided |= active & res.collided
+        trace.append(np.where(active[:, None], res.xy_after, trace[-1]))
+        lengths += active
+        active &= ~ended
+        obs = res.obs
+        if not active.any():
+            break
+    cells = np.stack(trace)  # (T + 1, n, 2)
+    paths = []
+    for i in range(n):
+        p = [tuple(int(v) for v in c) for c in cells[: lengths[i] + 1, i]]
+        paths.append([c for j, c in enumerate(p) if j == 0 or c != p[j - 1]])  # type: ignore[misc]
+    return (Episodes(success, collided, paths, shortest, taken, start_heading, grids, rewards), env)
+
+
+def summarise(ep: Episodes, max_gap_episodes: int = MAX_GAP_EPISODES) -> dict[str, Any]:
+    """The report fields from per-episode records (means over successful episodes)."""
+    n = len(ep.success)
+    k = int(ep.success.sum())
+    lo, hi = wilson_interval(k, n)
+    dist, tt, energy, gaps = [], [], [], []
+    weights = ObjectiveWeights()
+    for i in np.nonzero(ep.success)[0]:
+        grid, path = ep.grids[i], ep.paths[i]
+        yaw = float(ep.start_heading[i]) * math.pi / 4.0
+        obj = score_trajectory(cells_to_trajectory(grid, path, start_heading_rad=yaw))
+        dist.append(obj.distance_m)
+        tt.append(obj.time_s)
+        energy.append(obj.energy)
+        if len(gaps) < max_gap_episodes:
+            best = lattice_plan(grid, path[0], path[-1], start_heading_rad=yaw)
+            if best.found and best.objectives is not None:
+                opt = weights.cost(best.objectives)
+                gaps.append((weights.cost(obj) - opt) / opt if opt > 0 else 0.0)
+
+    def mean(v: list[float]) -> float | None:
+        return float(np.mean(v)) if v else None
+
+    return {"episodes": n, "success_rate": k / n if n else 0.0, "success_ci95": [lo, hi],
+            "collision_rate": float(ep.collided.mean()) if n else 0.0,
+            "spl": spl(ep.success, ep.shortest_cells, np.maximum(ep.taken_cells, 1e-9)) if n else 0.0,
+            "path_distance_m": mean(dist), "travel_time_s": mean(tt), "energy": mean(energy),
+            "optimality_gap": mean(gaps),
+            "decision_us_p50": float(np.median(ep.decision_us)) if ep.decision_us else None}
+
+
+def evaluate_policy(policy_dir: Path, env_cfg: EnvConfig, episodes: int, seed: int) -> dict[str, Any]:
+    """Evaluate an exported artifact; `env_cfg` must match its observation spec and action set."""
+    policy = OnnxPolicy(policy_dir)
+    m = policy.manifest
+    if env_cfg.observation.to_json() != m.observation_spec.to_json():
+        raise UserInputError(f"{policy_dir / 'manifest.json'}: observation spec {m.observation} does not "
+                             "match the evaluation environment's")
+    if env_cfg.action_set != m.actions.name:
+        raise UserInputError(f"{policy_dir / 'manifest.json'}: action set {m.actions.name!r} differs from "
+                             f"--action-set {env_cfg.action_set!r}")
+    timing: list[float] = []
+    ep, _ = run_episodes(env_cfg, policy, episodes, seed,
+                         on_start=lambda env: timing.append(policy.decision_us(env)))
+    ep.decision_us = timing
+    return summarise(ep)

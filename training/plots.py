@@ -1,0 +1,107 @@
+"""Figures like the seed paper's: training curves (Figs. 3–6), reward bars (Fig. 7), path
+overlays (Figs. 8–9) and the radar chart of normalised objectives (Fig. 12). PNG, Agg backend."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+def _plt():  # type: ignore[no-untyped-def]
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def moving_average(x: NDArray[np.floating], window: int) -> NDArray[np.float64]:
+    """Trailing mean over up to `window` values (shorter at the start)."""
+    c = np.cumsum(np.insert(np.asarray(x, dtype=np.float64), 0, 0.0))
+    idx = np.arange(1, len(x) + 1)
+    lo = np.maximum(idx - window, 0)
+    return (c[idx] - c[lo]) / (idx - lo)
+
+
+def training_curve(rewards: NDArray[np.floating], path: Path, title: str, window: int = 100) -> None:
+    """Raw episode reward and its moving average against the episode index."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ep = np.arange(1, len(rewards) + 1)
+    if len(rewards):
+        ax.plot(ep, rewards, color="tab:blue", alpha=0.25, lw=0.5, label="episode reward")
+        ax.plot(ep, moving_average(rewards, window), color="tab:red", lw=1.5,
+                label=f"moving average ({window})")
+    ax.set_xlabel("episode")
+    ax.set_ylabel("reward")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def reward_bars(means: Mapping[str, float], stds: Mapping[str, float], path: Path, title: str) -> None:
+    """Per-method mean episode reward with ±std error bars (Fig. 7)."""
+    plt = _plt()
+    names = list(means)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.bar(names, [means[n] for n in names], yerr=[stds[n] for n in names], capsize=4, color="tab:blue")
+    ax.set_ylabel("episode reward (mean ± std)")
+    ax.set_title(title)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def radar(scores: Mapping[str, Mapping[str, float]], path: Path, title: str) -> None:
+    """Radar chart of objectives normalised to [0, 1], 1 = best (Fig. 12)."""
+    plt = _plt()
+    methods = list(scores)
+    axes_names = list(next(iter(scores.values())))
+    angles = np.linspace(0, 2 * np.pi, len(axes_names), endpoint=False).tolist()
+    fig = plt.figure(figsize=(6, 6))
+    ax = fig.add_subplot(111, polar=True)
+    for m in methods:
+        vals = [scores[m][a] for a in axes_names]
+        ax.plot(angles + angles[:1], vals + vals[:1], lw=1.5, label=m)
+        ax.fill(angles + angles[:1], vals + vals[:1], alpha=0.08)
+    ax.set_xticks(angles)
+    ax.set_xticklabels(axes_names)
+    ax.set_ylim(0, 1.05)
+    ax.set_title(title)
+    ax.legend(loc="upper right", bbox_to_anchor=(1.3, 1.1), fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def path_overlay(occupied: NDArray[np.bool_], paths: Mapping[str, Sequence[tuple[int, int]]],
+                 path: Path, title: str) -> None:
+    """Each method's cell path drawn over the map (origin lower-left, y up), Figs. 8–9."""
+    plt = _plt()
+    h, w = occupied.shape
+    fig, ax = plt.subplots(figsize=(6, 6))
+    ax.imshow(occupied, origin="lower", cmap="Greys", extent=(-0.5, w - 0.5, -0.5, h - 0.5))
+    for i, (name, cells) in enumerate(paths.items()):
+        if not cells:
+            continue
+        xy = np.asarray(cells, dtype=float) + (i - len(paths) / 2) * 0.06  # offset overlapping lines
+        ax.plot(xy[:, 0], xy[:, 1], lw=1.6, label=f"{name} ({len(cells) - 1} moves)")
+    first = next((c for c in paths.values() if c), None)
+    if first:
+        ax.plot(*first[0], "go", ms=8)
+        ax.plot(*first[-1], "r*", ms=12)
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(-0.5, h - 0.5)
+    ax.set_title(title)
+    ax.legend(loc="upper left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

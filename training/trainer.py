@@ -1,0 +1,177 @@
+"""The training loop, top to bottom: seed, build env + agent + replay, collect, learn, log, save.
+
+Deterministic for a seed on CPU: numpy and torch are seeded up front and torch runs on one
+thread (the budget options --time-budget-s is the one exception: where it stops depends on
+the machine's speed, not what happens before).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from training.dqn import DQNAgent, DQNConfig
+from training.replay import ReplayBuffer
+from training.schedules import linear
+from training.vec_env import EnvConfig, VecGridEnv
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run."""
+
+    algo: str  # preset name (recorded in the manifest)
+    agent: DQNConfig
+    env: EnvConfig
+    seed: int = 0
+    n_envs: int = 64  # environments stepped together
+    episodes: int | None = None  # stop after this many finished episodes
+    steps: int | None = None  # ... or this many environment steps (transitions)
+    time_budget_s: float | None = None  # ... or this much wall time
+    log_every: int = 200  # vector steps between metrics.jsonl records
+    checkpoint_every_s: float = 60.0
+    progress: bool = True  # tqdm bar on stderr
+
+    def budget_steps(self) -> int:
+        """Planned transitions, for PER's β annealing (a time budget assumes ~30k/s)."""
+        if self.steps is not None:
+            return self.steps
+        if self.episodes is not None:
+            return self.episodes * 40
+        return int((self.time_budget_s or 300.0) * 30_000)
+
+
+@dataclass
+class TrainResult:
+    agent: DQNAgent
+    episode_rewards: np.ndarray
+    episode_success: np.ndarray
+    env_steps: int
+    wall_s: float
+    history: list[dict[str, Any]] = field(default_factory=list)
+
+
+def train(cfg: TrainConfig, out_dir: Path | None = None) -> TrainResult:
+    """Train one agent; writes metrics.jsonl and checkpoint.pt into out_dir if given."""
+    # -- seeding (CleanRL style: everything up front) -------------------------------------
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(cfg.seed)
+    a = cfg.agent
+
+    env = VecGridEnv(cfg.env, cfg.n_envs, seed=cfg.seed)
+    obs = env.reset()
+    reward_scale = max(abs(env.weights.goal), abs(env.weights.collision), 1e-6)
+    agent = DQNAgent(obs.shape[1], env.actions.n, a)
+    buffer = ReplayBuffer(a.buffer_size, cfg.n_envs, obs.shape[1], n_step=a.n_step, gamma=a.gamma,
+                          prioritized=a.prioritized, alpha=a.per_alpha)
+    # The agent learns r / reward_scale (Q-values of order 1, whatever the scheme's constants),
+    # which leaves the greedy policy unchanged and keeps float32 ONNX parity well under 1e-5.
+    # λ is then in units of the reward scale per map-size of progress.
+    shaping = a.shaping_lambda if a.shaping else 0.0
+
+    metrics = (out_dir / "metrics.jsonl").open("w") if out_dir else None
+    bar = _progress_bar(cfg)
+    ep_return = np.zeros(cfg.n_envs)
+    rewards: list[float] = []
+    success: list[bool] = []
+    history: list[dict[str, Any]] = []
+    planned = cfg.budget_steps()
+    t0 = last_ckpt = time.perf_counter()
+    env_steps = vec_steps = 0
+    stats_loss = 0.0
+    try:
+        while True:
+            elapsed = time.perf_counter() - t0
+            if (cfg.steps is not None and env_steps >= cfg.steps) or \
+               (cfg.episodes is not None and len(rewards) >= cfg.episodes) or \
+               (cfg.time_budget_s is not None and elapsed >= cfg.time_budget_s):
+                break
+            # -- act and step ---------------------------------------------------------------
+            explore = agent.exploration_value(len(rewards))
+            actions = agent.act(obs, explore, rng)
+            phi = env.potential()
+            res = env.step(actions)
+            r = res.reward.astype(np.float64) / reward_scale
+            if shaping:
+                # f = γΦ(s′) − Φ(s), with Φ(terminal) = 0 so the optimal policy is unchanged.
+                phi_next = np.where(res.terminated, 0.0, res.phi_next)
+                r = r + shaping * (a.gamma * phi_next - phi)
+            buffer.add(obs, actions, r.astype(np.float32), res.next_obs, res.terminated, res.truncated)
+            obs = res.obs
+            env_steps += cfg.n_envs
+            vec_steps += 1
+            ep_return += res.reward
+            for i in np.nonzero(res.terminated | res.truncated)[0]:
+                rewards.append(float(ep_return[i]))
+                success.append(bool(res.reached[i]))
+                ep_return[i] = 0.0
+            # -- learn ------------------------------------------------------------------------
+            if len(buffer) >= a.learning_starts and vec_steps % a.train_every == 0:
+                beta = linear(a.per_beta0, 1.0, env_steps / planned)
+                for _ in range(a.gradient_steps):
+                    batch = buffer.sample(a.batch_size, rng, beta)
+                    stats, td = agent.update(batch)
+                    buffer.update_priorities(batch.indices, td)
+                    stats_loss = stats.loss
+            # -- log --------------------------------------------------------------------------
+            if vec_steps % cfg.log_every == 0:
+                recent = success[-200:]
+                rec = {"env_steps": env_steps, "episodes": len(rewards), "wall_s": round(elapsed, 3),
+                       "success_rate": float(np.mean(recent)) if recent else 0.0,
+                       "reward_mean": float(np.mean(rewards[-200:])) if rewards else 0.0,
+                       "explore": explore, "loss": stats_loss, "updates": agent.updates,
+                       "lr": agent.optimizer.param_groups[0]["lr"]}
+                history.append(rec)
+                if metrics:
+                    metrics.write(json.dumps(rec) + "\n")
+                    metrics.flush()
+                if bar is not None:
+                    bar.set_postfix(success=f"{rec['success_rate']:.2f}", ep=len(rewards), refresh=False)
+            if bar is not None:
+                bar.update(cfg.n_envs)
+            if out_dir and time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
+                save_checkpoint(agent, cfg, out_dir / "checkpoint.pt")
+                last_ckpt = time.perf_counter()
+    finally:
+        if bar is not None:
+            bar.close()
+        if metrics:
+            metrics.close()
+    wall = time.perf_counter() - t0
+    if out_dir:
+        save_checkpoint(agent, cfg, out_dir / "checkpoint.pt")
+    return TrainResult(agent, np.asarray(rewards, dtype=np.float32), np.asarray(success, dtype=bool),
+                       env_steps, wall, history)
+
+
+def _progress_bar(cfg: TrainConfig) -> Any:
+    if not cfg.progress:
+        return None
+    from tqdm import tqdm
+
+    total = cfg.steps if cfg.steps is not None else None
+    return tqdm(total=total, unit="step", unit_scale=True, file=sys.stderr, dynamic_ncols=True,
+                desc=f"train {cfg.algo}", mininterval=0.5)
+
+
+def config_to_json(cfg: TrainConfig) -> dict[str, Any]:
+    return {"algo": cfg.algo, "seed": cfg.seed, "n_envs": cfg.n_envs, "agent": cfg.agent.to_json(),
+            "env": cfg.env.to_json(), "observation": cfg.env.observation.to_json(),
+            "budget": {"episodes": cfg.episodes, "steps": cfg.steps, "time_budget_s": cfg.time_budget_s}}
+
+
+def save_checkpoint(agent: DQNAgent, cfg: TrainConfig, path: Path) -> None:
+    """torch.save of tensors, numbers and a JSON string only: loadable with weights_only=True."""
+    state = agent.state_dict()
+    state["config_json"] = json.dumps(config_to_json(cfg))
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    tmp.replace(path)

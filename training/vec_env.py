@@ -1,0 +1,257 @@
+"""N grid-navigation episodes stepped together in numpy array operations.
+
+This is where training speed comes from: one `step` moves all N robots, the moving obstacles,
+checks collisions and goals, computes rewards and encodes N observations without a Python loop
+over environments. Finished episodes reset automatically; `StepResult.next_obs` holds the true
+last observation of a finished episode and `StepResult.obs` the first observation of the next.
+
+Dynamics of one step: the movers take a random-walk step first (never onto the robot, the goal
+or a static obstacle), then the robot's action is applied (`robot_stack.navigation.actions`).
+A move into a wall, the map edge or a mover is a collision: the robot stays and the episode
+ends. Reaching the goal ends it as a success; `max_steps` truncates it (Table 2: 200).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from robot_stack.navigation.actions import get_action_set, step_cells
+from robot_stack.navigation.observation import ObservationSpec, encode
+from training import maps
+from training.geodesic import batched_geodesic
+from training.rewards import RewardWeights, reward, weights_for
+
+_STEPS4 = np.array([(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)], dtype=np.int64)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines the task; written into the manifest."""
+
+    map: str = "paper-env1"  # paper-env1, paper-env2, random:WxH:N or a map file
+    map_seed: int = 0  # seed of the (random) map for known/fixed modes
+    mode: str = "known"  # known | fixed | maps (training/maps.py)
+    moving: int = 0  # number of randomly moving obstacles
+    action_set: str = "grid4"
+    observation: ObservationSpec = field(default_factory=ObservationSpec)
+    reward: str = "table2"  # eq13 | table2 | eq7
+    weights: RewardWeights | None = None  # None: the scheme's paper constants
+    max_steps: int = 200  # Table 2
+    map_pool: int = 1024  # training maps in "maps" mode
+
+    @property
+    def reward_weights(self) -> RewardWeights:
+        return self.weights or weights_for(self.reward)
+
+    @property
+    def connectivity(self) -> int:
+        return 8 if self.action_set == "grid8" else 4
+
+    def to_json(self) -> dict[str, Any]:
+        return {"map": self.map, "map_seed": self.map_seed, "mode": self.mode, "moving": self.moving,
+                "action_set": self.action_set, "reward": self.reward,
+                "reward_weights": self.reward_weights.to_json(), "max_steps": self.max_steps,
+                "map_pool": self.map_pool}
+
+
+@dataclass
+class StepResult:
+    next_obs: NDArray[np.float32]  # observation after the step (the last one if the episode ended)
+    obs: NDArray[np.float32]  # observation to act on next (a reset one where the episode ended)
+    reward: NDArray[np.float32]
+    terminated: NDArray[np.bool_]  # goal or collision
+    truncated: NDArray[np.bool_]  # step limit
+    reached: NDArray[np.bool_]
+    collided: NDArray[np.bool_]
+    phi_next: NDArray[np.float64]  # potential Φ(s′) = −geodesic(s′)/scale (0 at the goal)
+    xy_after: NDArray[np.int64]  # robot cells after the step, before any auto-reset
+
+
+class VecGridEnv:
+    """N lock-step copies of the navigation task. `split` is "train" or "eval" (held out)."""
+
+    def __init__(self, config: EnvConfig, n_envs: int, seed: int, split: str = "train") -> None:
+        if config.mode not in maps.MODES:
+            from robot_stack.errors import UserInputError
+            raise UserInputError(f"--mode: unknown mode {config.mode!r} (known: {', '.join(maps.MODES)})")
+        self.config, self.n, self.split = config, n_envs, split
+        self.rng = np.random.default_rng(seed)
+        self.actions = get_action_set(config.action_set)
+        self.spec = config.observation
+        self.weights = config.reward_weights
+        base = maps.resolve(config.map, config.map_seed)
+        self.base_map = base
+        self.height, self.width = base.height, base.width
+        self.scale = float(max(self.height, self.width))
+        self._geo_table: NDArray[np.float64] | None = None
+        if config.mode == "maps":
+            first = maps.EVAL_SEED_BASE if split == "eval" else 0
+            self._pool_seeds = first + np.arange(config.map_pool if split == "train" else 10 * config.map_pool)
+            self._pool: NDArray[np.bool_] | None = maps.random_maps(config.map, self._pool_seeds[:config.map_pool])
+        else:
+            self._pool = None
+            free = maps.free_cells(base.occupied)
+            self._free = free
+            if config.mode == "fixed":
+                if base.start is None or base.goal is None:
+                    from robot_stack.errors import UserInputError
+                    raise UserInputError(f"--mode fixed: map {config.map!r} has no start/goal")
+            else:
+                # Every goal's field once (G × H × W floats); resets then only copy a row.
+                self._geo_table = batched_geodesic(~base.occupied, free, config.connectivity)
+                self._goal_index = {(int(x), int(y)): i for i, (x, y) in enumerate(free)}
+        shape = (n_envs, self.height, self.width)
+        self.occupied = np.broadcast_to(base.occupied, shape).copy()
+        self.geo = np.full(shape, np.inf)
+        self.xy = np.zeros((n_envs, 2), dtype=np.int64)
+        self.goal = np.zeros((n_envs, 2), dtype=np.int64)
+        self.heading = np.zeros(n_envs, dtype=np.int64)
+        self.steps = np.zeros(n_envs, dtype=np.int64)
+        self.movers = np.zeros((n_envs, config.moving, 2), dtype=np.int64)
+        self.start = np.zeros((n_envs, 2), dtype=np.int64)
+        self.map_ids = np.zeros(n_envs, dtype=np.int64)
+
+    @staticmethod
+    def action_table(name: str) -> dict[str, Any]:
+        return get_action_set(name).to_json()
+
+    @staticmethod
+    def action_count(name: str) -> int:
+        return get_action_set(name).n
+
+    # -- episodes -------------------------------------------------------------------------
+    def reset(self) -> NDArray[np.float32]:
+        self._reset(np.arange(self.n))
+        return self.observe()
+
+    def _reset(self, idx: NDArray[np.int64]) -> None:
+        if idx.size == 0:
+            return
+        c = self.config
+        if c.mode == "maps":
+            assert self._pool is not None
+            if self.split == "train":
+                m = self.rng.integers(0, len(self._pool), size=idx.size)
+                self.occupied[idx] = self._pool[m]
+                self.map_ids[idx] = self._pool_seeds[m]
+            else:
+                seeds = maps.EVAL_SEED_BASE + self.rng.integers(0, 10 * c.map_pool, size=idx.size)
+                self.occupied[idx] = maps.random_maps(c.map, seeds)
+                self.map_ids[idx] = seeds
+        if c.mode == "fixed":
+            assert self.base_map.start is not None and self.base_map.goal is not None
+            self.start[idx] = self.base_map.start
+            self.goal[idx] = self.base_map.goal
+            self.geo[idx] = batched_geodesic(~self.occupied[idx], self.goal[idx], c.connectivity)
+        else:
+            self._sample_pairs(idx)
+        self.xy[idx] = self.start[idx]
+        self.heading[idx] = self.rng.integers(0, 8, size=idx.size) if c.action_set == "grid8" \
+            else 2 * self.rng.integers(0, 4, size=idx.size)
+        self.steps[idx] = 0
+        if c.moving:
+            self._place_movers(idx)
+
+    def _sample_pairs(self, idx: NDArray[np.int64]) -> None:
+        c = self.config
+        todo = idx
+        for _ in range(1000):
+            if todo.size == 0:
+                return
+            occ = self.occupied[todo]
+            k = todo.size
+            goal = np.stack([self.rng.integers(0, self.width, k), self.rng.integers(0, self.height, k)], 1)
+            start = np.stack([self.rng.integers(0, self.width, k), self.rng.integers(0, self.height, k)], 1)
+            rows = np.arange(k)
+            ok = ~occ[rows, goal[:, 1], goal[:, 0]] & ~occ[rows, start[:, 1], start[:, 0]]
+            ok &= np.any(start != goal, axis=1)
+            if c.mode == "known":
+                ok &= maps.pair_held_out(start, goal, self.width, self.height) == (self.split == "eval")
+            if not ok.any():
+                continue
+            sel = todo[ok]
+            if c.mode == "known":
+                assert self._geo_table is not None
+                gi = [self._goal_index[(int(x), int(y))] for x, y in goal[ok]]
+                geo = self._geo_table[gi]
+            else:
+                geo = batched_geodesic(~self.occupied[sel], goal[ok], c.connectivity)
+            reachable = np.isfinite(geo[np.arange(sel.size), start[ok, 1], start[ok, 0]])
+            done = sel[reachable]
+            self.goal[done], self.start[done] = goal[ok][reachable], start[ok][reachable]
+            self.geo[done] = geo[reachable]
+            todo = np.setdiff1d(todo, done)
+        raise RuntimeError(f"could not sample reachable start/goal pairs on {c.map!r}")
+
+    def _place_movers(self, idx: NDArray[np.int64]) -> None:
+        k = self.config.moving
+        placed = np.zeros((idx.size, k), dtype=bool)
+        for _ in range(100):
+            cand = np.stack([self.rng.integers(0, self.width, (idx.size, k)),
+                             self.rng.integers(0, self.height, (idx.size, k))], axis=2)
+            ok = ~self.occupied[idx[:, None], cand[..., 1], cand[..., 0]]
+            # Keep clear of the start's neighbourhood and the goal so no episode is lost at t = 0.
+            ok &= np.abs(cand - self.start[idx, None, :]).max(axis=2) > 1
+            ok &= np.any(cand != self.goal[idx, None, :], axis=2)
+            new = ok & ~placed
+            self.movers[idx] = np.where(new[..., None], cand, self.movers[idx])
+            placed |= new
+            if placed.all():
+                return
+        # A crowded map: stragglers keep their previous cell (they still move from there).
+
+    def _move_movers(self) -> None:
+        if not self.config.moving:
+            return
+        step = _STEPS4[self.rng.integers(0, 5, size=self.movers.shape[:2])]
+        cand = self.movers + step
+        inside = (cand[..., 0] >= 0) & (cand[..., 0] < self.width) & (cand[..., 1] >= 0) & \
+            (cand[..., 1] < self.height)
+        cx, cy = np.clip(cand[..., 0], 0, self.width - 1), np.clip(cand[..., 1], 0, self.height - 1)
+        rows = np.arange(self.n)[:, None]
+        ok = inside & ~self.occupied[rows, cy, cx]
+        ok &= np.any(cand != self.xy[:, None, :], axis=2) & np.any(cand != self.goal[:, None, :], axis=2)
+        self.movers = np.where(ok[..., None], cand, self.movers)
+
+    # -- stepping -------------------------------------------------------------------------
+    def observe(self) -> NDArray[np.float32]:
+        return encode(self.spec, self.occupied, self.xy, self.goal, self.heading, self.movers, self.geo)
+
+    def potential(self) -> NDArray[np.float64]:
+        """Φ(s) = −geodesic cells to goal / map scale for the current states (0 at the goal)."""
+        d = self.geo[np.arange(self.n), self.xy[:, 1], self.xy[:, 0]]
+        return np.where(np.isfinite(d), -d / self.scale, -1.0)
+
+    def step(self, action: NDArray[np.int64]) -> StepResult:
+        self._move_movers()
+        target, heading, blocked = step_cells(self.actions, self.occupied, self.xy, self.heading, action)
+        if self.config.moving:
+            blocked |= np.any(np.all(self.movers == target[:, None, :], axis=2), axis=1)
+        turn = (heading - self.heading) % 8
+        turn = np.minimum(turn, 8 - turn)
+        moved = np.any(target != self.xy, axis=1) & ~blocked
+        moved_cells = np.where(moved, np.where(heading % 2 == 1, np.sqrt(2.0), 1.0), 0.0)
+        self.xy = np.where(blocked[:, None], self.xy, target)
+        self.heading = heading
+        self.steps += 1
+        reached = np.all(self.xy == self.goal, axis=1)
+        collided = blocked
+        phi = self.potential()
+        r = reward(self.config.reward, self.weights, reached, collided, -phi, turn, moved_cells)
+        terminated = reached | collided
+        truncated = ~terminated & (self.steps >= self.config.max_steps)
+        next_obs = self.observe()
+        xy_after = self.xy.copy()
+        ended = np.nonzero(terminated | truncated)[0]
+        obs = next_obs
+        if ended.size:
+            self._reset(ended)
+            obs = next_obs.copy()
+            obs[ended] = encode(self.spec, self.occupied[ended], self.xy[ended], self.goal[ended],
+                                self.heading[ended], self.movers[ended], self.geo[ended])
+        return StepResult(next_obs, obs, r, terminated, truncated, reached, collided,
+                          np.where(reached, 0.0, phi), xy_after)
