@@ -134,7 +134,8 @@ class ActionRecord(Record):
 class LoopRecord(Record):
     """Control-loop timing. period_s: measured time since the previous tick; compute_s: time spent
     in this tick's work; overruns: ticks whose work ran past the next deadline (cumulative);
-    deadline_misses: deadlines skipped, never caught up (cumulative); jitter_s: |period − nominal|."""
+    deadline_misses: deadlines skipped, never caught up (cumulative); jitter_s: |period − nominal|;
+    telemetry_dropped: the sink's `stats.dropped` (cumulative), so a monitor sees sender-side drops."""
 
     TOPIC: ClassVar[str] = "loop"
     tick: int
@@ -143,6 +144,7 @@ class LoopRecord(Record):
     overruns: int
     deadline_misses: int
     jitter_s: float
+    telemetry_dropped: int
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,7 +182,8 @@ class MissionRecord(Record):
     """What the robot is doing, for monitors and replays: published when arming and republished
     about once a second (latched) so a monitor that joins late still learns it.
 
-    map_spec: what `robot_stack.navigation.presets.resolve_map` accepts (a preset name or a file).
+    map_spec, map_seed: what `robot_stack.navigation.presets.resolve_map(spec, map_seed)` takes
+    (a preset name, `random:WxH:N`, or a map file path on the robot).
     origin_*: world position of the map's lower-left corner; start/goal: cells (x, y);
     planned_cells: the planner's path as flat [x0, y0, x1, y1, ...] cells, empty when none.
     """
@@ -188,6 +191,7 @@ class MissionRecord(Record):
     TOPIC: ClassVar[str] = "mission"
     robot_id: str
     map_spec: str
+    map_seed: int
     cell_size_m: float
     origin_x_m: float
     origin_y_m: float

@@ -9,7 +9,9 @@ tests) comes from `make_zenoh_config`, which always:
 - accepts only loopback endpoints (`tcp/127.0.0.1:PORT`, `tcp/[::1]:PORT`) unless the caller
   passes `allow_non_loopback=True`. A real robot that streams to a workstation needs its LAN
   address here; that is a deliberate, visible choice in its config, and such a link should also
-  get zenoh's TLS and user/password authentication (docs/telemetry.md, "Another machine").
+  get zenoh's TLS and user/password authentication (docs/telemetry.md, "Another machine");
+- turns shared-memory transport off: telemetry payloads are a few hundred bytes (zenoh only uses
+  shared memory above 3 KiB), and leaving it on makes every process map /dev/shm segments.
 
 Keys checked against eclipse-zenoh 1.10.2 by reading them back with `Config.get_json`.
 """
@@ -69,6 +71,7 @@ def make_zenoh_config(
     config.insert_json5("scouting/gossip/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    config.insert_json5("transport/shared_memory/enabled", "false")
     return config
 
 

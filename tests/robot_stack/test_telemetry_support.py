@@ -7,6 +7,7 @@ from __future__ import annotations
 import socket
 import threading
 import time
+from collections.abc import Callable
 
 import zenoh
 
@@ -36,11 +37,12 @@ def sample_records(t_s: float = 12.5) -> list[Record]:
                   requested_right_rad_s=6.5, limited=True),
         ActionRecord(t_s=t_s, index=3, name="right", q_values=[0.5, -1.25, 0.0, 2.0, 1.0]),
         LoopRecord(t_s=t_s, tick=1250, period_s=0.0101, compute_s=0.0004, overruns=1, deadline_misses=0,
-                   jitter_s=0.0001),
+                   jitter_s=0.0001, telemetry_dropped=0),
         DriverRecord(t_s=t_s, state="enabled", faults=["DC_BUS_UNDER_VOLTAGE"]),
         ObjectivesRecord(t_s=t_s, distance_m=3.5, energy=12.25, time_s=9.0),
         EventRecord(t_s=t_s, kind="stopped", reason="stale feedback 0.21 s"),
-        MissionRecord(t_s=t_s, robot_id="r1", map_spec="paper-env1", cell_size_m=0.5, origin_x_m=0.0,
+        MissionRecord(t_s=t_s, robot_id="r1", map_spec="paper-env1", map_seed=0, cell_size_m=0.5,
+                      origin_x_m=0.0,
                       origin_y_m=0.0, start=[0, 0], goal=[19, 19], planned_cells=[0, 0, 1, 0, 1, 1],
                       policy="idqn", loop_rate_hz=100.0),
         GroundTruthRecord(t_s=t_s, x_m=1.2, y_m=0.8, yaw_rad=0.49),
@@ -95,9 +97,28 @@ class Received:
         with self._lock:
             return list(self.items)
 
+    def clear(self) -> None:
+        with self._lock:
+            self.items.clear()
+
     def close(self) -> None:
         self.subscriber.undeclare()
         self.session.close()
+
+
+def wait_linked(publish: Callable[[], None], received: Received, timeout_s: float = 5.0) -> None:
+    """Publish probes until the subscriber sees one, then forget them.
+
+    A subscription reaches the publisher's side asynchronously, and zenoh's matching status can
+    report a match before data is actually routed, so the only proof of a working route is a
+    delivered sample."""
+    deadline = time.monotonic() + timeout_s
+    while not received.wait_for(1, timeout_s=0.02):
+        if time.monotonic() > deadline:
+            raise AssertionError("no route from publisher to subscriber within timeout")
+        publish()
+    time.sleep(0.05)  # let probes still in flight land before they are forgotten
+    received.clear()
 
 
 def test_samples_cover_every_topic_once():

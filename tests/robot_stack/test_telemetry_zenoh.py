@@ -1,10 +1,11 @@
 """ZenohSink and make_zenoh_config against real zenoh sessions on loopback.
 
-zenoh starts its process-wide runtime (native worker pools, each with epoll/eventfd descriptors,
-and a /dev/shm segment) lazily, the first time a session needs each pool, and keeps it until the
-process exits. That
-is not a per-session leak: `zenoh_runtime` opens and closes one session before these tests so the
-leak check then sees only what each test itself leaves open (sockets, sessions, our threads).
+zenoh starts its process-wide runtime (native worker pools, each holding epoll/eventfd
+descriptors) lazily, the first time a session needs each pool, and keeps it until the process
+exits. That is not a per-session leak: the module fixture `zenoh_runtime` runs one real link
+before these tests, so the leak check then sees only what each test itself leaves open
+(sockets, sessions, our threads). Sessions here have shared memory off (make_zenoh_config), so
+no /dev/shm segments appear either.
 """
 
 from __future__ import annotations
@@ -12,15 +13,16 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import ClassVar
 
 import pytest
 import zenoh
-from test_telemetry_support import Received, free_port, sample_records, warm_zenoh_runtime
+from test_telemetry_support import Received, free_port, sample_records, wait_linked, warm_zenoh_runtime
 
 from robot_stack.errors import UserInputError
-from robot_stack.telemetry.records import ObjectivesRecord, PoseRecord, Record, decode_payload
+from robot_stack.telemetry.records import EventRecord, ObjectivesRecord, PoseRecord, Record, decode_payload
 from robot_stack.telemetry.sink import TelemetrySink
 from robot_stack.telemetry.zenoh_config import (
     DEFAULT_ENDPOINT,
@@ -40,13 +42,13 @@ def endpoint() -> str:
     return f"tcp/127.0.0.1:{free_port()}"
 
 
-def _wait_matched(sink: ZenohSink, timeout_s: float = 5.0) -> None:
-    # Subscriptions propagate asynchronously; publish only once the route exists.
-    probe = sink.session.declare_publisher("robot/probe/x")
-    deadline = time.monotonic() + timeout_s
-    while not probe.matching_status and time.monotonic() < deadline:
-        time.sleep(0.01)
-    probe.undeclare()
+def _probe(sink: ZenohSink, topic: str = "event") -> Callable[[], None]:
+    if topic == "pose":
+        record: Record = PoseRecord(t_s=-1.0, x_m=0.0, y_m=0.0, yaw_rad=0.0, covariance=[0.0] * 9,
+                                    cell=[0, 0])
+    else:
+        record = EventRecord(t_s=-1.0, kind="probe", reason="")
+    return lambda: sink.publish(topic, record)
 
 
 # ---- config ---------------------------------------------------------------------------------
@@ -59,6 +61,7 @@ def test_config_disables_scouting_and_sets_exact_endpoints():
     assert json.loads(config.get_json("scouting/gossip/enabled")) is False
     assert json.loads(config.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7447"]
     assert json.loads(config.get_json("connect/endpoints")) == ["tcp/127.0.0.1:7448"]
+    assert json.loads(config.get_json("transport/shared_memory/enabled")) is False
 
 
 def test_config_never_keeps_zenohs_listen_everywhere_default():
@@ -113,7 +116,7 @@ def test_every_topic_round_trips_peer_to_client(endpoint):
     received = Received(endpoint)
     try:
         assert isinstance(sink, TelemetrySink)
-        _wait_matched(sink)
+        wait_linked(_probe(sink), received)
         records = sample_records()
         for record in records:
             sink.publish(record.TOPIC, record)
@@ -121,10 +124,12 @@ def test_every_topic_round_trips_peer_to_client(endpoint):
     finally:
         received.close()
         sink.close()
-    assert [key for key, _ in items][: len(records)] == [f"robot/r1/{r.TOPIC}" for r in records]
-    for (key, payload), record in zip(items, records, strict=False):
-        assert decode_payload(key.rsplit("/", 1)[1], payload) == record
-    assert sink.stats.published >= len(records)
+    first: dict[str, bytes] = {}
+    for key, payload in items:
+        first.setdefault(key, payload)
+    assert set(first) == {f"robot/r1/{r.TOPIC}" for r in records}
+    for record in records:
+        assert decode_payload(record.TOPIC, first[f"robot/r1/{record.TOPIC}"]) == record
     assert sink.stats.dropped == 0
     assert sink.stats.errors == 0
 
@@ -134,7 +139,7 @@ def test_client_sink_through_a_router_reaches_a_filtered_subscriber(endpoint):
     received = Received(endpoint, key="robot/r2/pose")
     sink = ZenohSink("r2", mode="client", listen=[], connect=[endpoint])
     try:
-        _wait_matched(sink)
+        wait_linked(_probe(sink, "pose"), received)
         sink.publish("objectives", ObjectivesRecord(t_s=0.0, distance_m=1.0, energy=2.0, time_s=3.0))
         pose = PoseRecord(t_s=1.0, x_m=1.0, y_m=2.0, yaw_rad=0.0, covariance=[0.0] * 9, cell=[1, 2])
         sink.publish("pose", pose)
@@ -197,7 +202,8 @@ def test_publish_never_waits_for_a_stalled_publisher_thread(endpoint):
     sink = ZenohSink("r1", listen=[endpoint], queue_size=100)
     received = Received(endpoint)
     try:
-        _wait_matched(sink)
+        wait_linked(_probe(sink), received)
+        published_before = sink.stats.published
         sink.publish("gate", _GateRecord(t_s=-1.0))
         assert _entered.wait(5.0)
         n = 10_000
@@ -207,7 +213,7 @@ def test_publish_never_waits_for_a_stalled_publisher_thread(endpoint):
         per_publish_us = (time.perf_counter() - started) / n * 1e6
         assert not _release.is_set()  # all 10 000 returned while the thread was still stuck
         assert sink.stats.dropped == n - 100  # exactly: the queue holds the newest 100
-        assert sink.stats.published == 0
+        assert sink.stats.published == published_before
         _release.set()
         items = received.wait_for(101)
     finally:
@@ -219,7 +225,7 @@ def test_publish_never_waits_for_a_stalled_publisher_thread(endpoint):
     print(f"publish() on a full queue with a stalled thread: {per_publish_us:.2f} µs each")
     objectives = [json.loads(p)["t_s"] for k, p in items if k.endswith("/objectives")]
     assert objectives == [float(i) for i in range(n - 100, n)]  # oldest dropped, order kept
-    assert sink.stats.published == 101
+    assert sink.stats.published == published_before + 101
 
 
 def test_publish_after_close_is_counted_and_close_is_idempotent(endpoint):
