@@ -1,0 +1,74 @@
+"""Paper presets and the random-map generator: fixed by seed, connected, exact obstacle counts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from robot_stack.errors import UserInputError
+from robot_stack.navigation.maps_io import save_map
+from robot_stack.navigation.planners import astar
+from robot_stack.navigation.presets import PRESETS, make_preset, random_map, resolve_map
+
+
+@pytest.mark.parametrize(("name", "size", "obstacles", "start", "goal"), [
+    ("paper-env1", (20, 20), 50, (0, 0), (19, 19)),
+    ("paper-env2", (30, 30), 100, (0, 0), (28, 28)),
+])
+def test_paper_presets(name: str, size: tuple[int, int], obstacles: int, start: tuple[int, int],
+                       goal: tuple[int, int]) -> None:
+    grid = make_preset(name)
+    assert (grid.width, grid.height) == size
+    assert int(grid.occupied.sum()) == obstacles
+    assert (grid.start, grid.goal) == (start, goal)
+    assert astar(grid, start, goal, 4).found
+    assert make_preset(name) == grid  # the default map is fixed
+    assert not np.array_equal(make_preset(name, map_seed=1).occupied, grid.occupied)
+
+
+def test_default_paper_env2_is_pinned() -> None:
+    # The default map is part of the project's results: changing the generator must be deliberate.
+    grid = make_preset("paper-env2")
+    assert grid.occupied_cells()[:6] == [(3, 0), (5, 0), (7, 0), (14, 0), (19, 0), (24, 0)]
+
+
+@settings(max_examples=30, deadline=None)
+@given(w=st.integers(2, 25), h=st.integers(2, 25), density=st.floats(0, 0.35), seed=st.integers(0, 10**6))
+def test_random_maps_are_connected_and_exact(w: int, h: int, density: float, seed: int) -> None:
+    grid = random_map(w, h, density=density, seed=seed)
+    assert int(grid.occupied.sum()) == round(density * w * h)
+    assert grid.start is not None
+    assert grid.goal is not None
+    assert grid.is_free(grid.start)
+    assert grid.is_free(grid.goal)
+    assert astar(grid, grid.start, grid.goal, 4).found
+    assert random_map(w, h, density=density, seed=seed) == grid
+
+
+def test_random_map_errors() -> None:
+    with pytest.raises(UserInputError, match="do not fit"):
+        random_map(3, 3, obstacles=8)
+    with pytest.raises(UserInputError, match="exactly one"):
+        random_map(3, 3)
+    with pytest.raises(UserInputError, match="outside"):
+        random_map(3, 3, obstacles=1, goal=(3, 0))
+    with pytest.raises(UserInputError, match="too dense"):
+        random_map(10, 10, obstacles=97)
+
+
+def test_resolve_map_specs(tmp_path: Path) -> None:
+    assert resolve_map("paper-env1") == make_preset("paper-env1")
+    r = resolve_map("random:12x8:10", map_seed=4)
+    assert (r.width, r.height, int(r.occupied.sum())) == (12, 8, 10)
+    p = tmp_path / "m.txt"
+    save_map(make_preset("paper-env1"), p)
+    assert resolve_map(str(p)) == make_preset("paper-env1")
+    with pytest.raises(UserInputError, match="not a preset"):
+        resolve_map("paper-env9")
+    with pytest.raises(UserInputError, match="random:WxH:N"):
+        resolve_map("random:12:8")
+    assert set(PRESETS) == {"paper-env1", "paper-env2"}
