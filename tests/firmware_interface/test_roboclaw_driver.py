@@ -1,0 +1,194 @@
+"""RoboClawDriver over a real pty against the simulated RoboClaw (and against devices that
+misbehave on purpose): ACK checking, retries, resynchronisation, faults, lifecycle."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+import pytest
+
+from firmware_interface.roboclaw import codec
+from firmware_interface.roboclaw.codec import Cmd
+from firmware_interface.roboclaw.driver import RoboClawDriver
+from firmware_interface.types import DriverError, DriverFault, DriverTimeout, MotorDriver, ProtocolError
+from sim_bridge.faults import FaultInjector, FaultPlan
+from sim_bridge.links import PtyLink, SerialLinkServer
+from sim_bridge.physics import PhysicsThread
+from sim_bridge.plant import DiffDrivePlant
+from sim_bridge.roboclaw_sim import SimRoboClaw
+
+A = 0x80
+
+
+class Mangler:
+    """Wraps the firmware and rewrites its first replies (garbage, short, wrong ACK)."""
+
+    def __init__(self, firmware: SimRoboClaw, rewrite: Callable[[int, bytes], bytes]) -> None:
+        self.firmware = firmware
+        self.rewrite = rewrite
+        self.replies = 0
+
+    def receive(self, data: bytes, t: float | None = None) -> list[bytes]:
+        out = []
+        for reply in self.firmware.receive(data, t):
+            out.append(self.rewrite(self.replies, reply))
+            self.replies += 1
+        return out
+
+
+class Bench:
+    def __init__(self, firmware: SimRoboClaw, plant: DiffDrivePlant, server: SerialLinkServer,
+                 device: Mangler | SimRoboClaw) -> None:
+        self.firmware, self.plant, self.server, self.device = firmware, plant, server, device
+        self.url = server.url
+
+
+@contextmanager
+def bench(faults: str = "", rewrite: Callable[[int, bytes], bytes] | None = None,
+          baudrate: int = 1_000_000) -> Iterator[Bench]:
+    plant = DiffDrivePlant()
+    injector = FaultInjector(FaultPlan.parse(faults)) if faults else None
+    firmware = SimRoboClaw(plant, faults=injector)
+    device: Mangler | SimRoboClaw = firmware if rewrite is None else Mangler(firmware, rewrite)
+    physics = PhysicsThread(plant, on_tick=[firmware.tick])
+    server = SerialLinkServer(device, PtyLink(), baudrate)
+    physics.start()
+    server.start()
+    try:
+        yield Bench(firmware, plant, server, device)
+    finally:
+        server.stop()
+        physics.stop()
+
+
+def driver_for(b: Bench, **kwargs: object) -> RoboClawDriver:
+    return RoboClawDriver(b.url, timeout_s=0.05, **kwargs)  # type: ignore[arg-type]
+
+
+def test_drives_and_reads_back_what_the_plant_does() -> None:
+    with bench() as b, driver_for(b, serial_timeout_s=0.5) as driver:
+        assert isinstance(driver, MotorDriver)
+        assert driver.firmware_version.startswith("USB Roboclaw")
+        driver.enable()
+        assert b.firmware.state()["serial_timeout_s"] == 0.5  # enable() armed the device's timeout
+        deadline = time.monotonic() + 1.0
+        while time.monotonic() < deadline:
+            driver.command_wheel_speeds(8.0, -4.0)
+            states = driver.read_wheel_states()
+            time.sleep(0.01)
+        assert states.velocities_rad_s == pytest.approx((8.0, -4.0), abs=0.1)
+        assert states.ok
+        truth = b.plant.wheel_positions_rad()
+        assert states.positions_rad == pytest.approx(truth, abs=0.2)
+        assert states.positions_rad[0] > 4.0 > 0 > states.positions_rad[1]
+        assert b.plant.pose[2] < 0  # the left wheel faster: a right turn
+        driver.disable()
+        assert b.firmware.state()["commanded_counts_s"] == [0.0, 0.0]
+
+
+def test_positions_survive_the_32_bit_counter_wrap() -> None:
+    with bench() as b:
+        near_top = (2**31 - 2000).to_bytes(4, "big", signed=True)
+        assert b.firmware.receive(codec.encode_write_request(A, Cmd.SET_M1_ENCODER, near_top)) == [b"\xff"]
+        with driver_for(b) as driver:
+            driver.enable()
+            for _ in range(60):
+                driver.command_wheel_speeds(10.0, 10.0)
+                states = driver.read_wheel_states()
+                time.sleep(0.01)
+            (reply,) = b.firmware.receive(codec.encode_read_request(A, Cmd.READ_ENCODERS))
+            counts = codec.decode_encoders(A, reply)
+            assert counts[0] < 0  # the device register wrapped ...
+            assert states.positions_rad[0] > 1.0  # ... and the wheel position did not
+
+
+def test_serial_timeout_stops_the_wheels_when_commands_cease() -> None:
+    with bench() as b, driver_for(b, serial_timeout_s=0.3) as driver:
+        driver.enable()
+        for _ in range(40):
+            driver.command_wheel_speeds(6.0, 6.0)
+            time.sleep(0.01)
+        assert min(b.plant.wheel_velocities_rad_s()) > 5.0
+        time.sleep(0.9)  # no packets at all: 0.3 s timeout + spin-down
+        assert b.plant.wheel_velocities_rad_s() == pytest.approx((0.0, 0.0), abs=0.05)
+
+
+def test_ack_must_be_exactly_ff() -> None:
+    def wrong_ack(n: int, reply: bytes) -> bytes:
+        return b"\x00" if reply == b"\xff" else reply
+
+    with (bench(rewrite=wrong_ack) as b, driver_for(b, retries=1) as driver,
+          pytest.raises(ProtocolError, match="ACK")):
+        driver.enable()
+
+
+def test_resynchronises_after_garbage_and_short_reads() -> None:
+    def first_replies_bad(n: int, reply: bytes) -> bytes:
+        if n == 1:
+            return b"\x13\x37" + reply  # garbage ahead of the reply
+        if n == 3:
+            return reply[:3]  # a short read
+        return reply
+
+    with bench(rewrite=first_replies_bad) as b, driver_for(b, retries=2) as driver:
+        driver.enable()
+        driver.command_wheel_speeds(1.0, 1.0)
+        assert driver.read_wheel_states().ok
+        assert isinstance(b.device, Mangler)
+        assert b.device.replies > 5  # the bad ones were retried
+
+
+def test_a_silent_controller_is_a_timeout() -> None:
+    with bench(faults="silent_after_s=0") as b:
+        driver = driver_for(b, retries=1)
+        with pytest.raises(DriverTimeout):
+            driver.open()
+        driver.close()
+        driver.close()
+
+
+def test_corrupted_and_dropped_bytes_are_retried() -> None:
+    with bench(faults="corrupt=0.1,drop=0.05,seed=3") as b, driver_for(b, retries=6) as driver:
+        driver.enable()
+        for _ in range(50):
+            driver.command_wheel_speeds(3.0, 3.0)
+            assert driver.read_wheel_states().ok
+        assert b.firmware.packets_ok > 200
+
+
+def test_under_voltage_is_a_driver_fault() -> None:
+    with bench(faults="undervoltage_at_s=0.2") as b, driver_for(b) as driver:
+        driver.enable()
+        time.sleep(0.3)
+        with pytest.raises(DriverFault) as info:
+            driver.read_wheel_states()
+        assert "MAIN_BATTERY_LOW_ERROR" in info.value.faults
+        assert driver.read_battery_voltage() == pytest.approx(9.0)
+    with (bench() as b, driver_for(b, min_battery_v=25.0) as driver,
+          pytest.raises(DriverFault, match="battery")):
+        driver.enable()
+
+
+def test_lifecycle_and_bad_input() -> None:
+    with pytest.raises(DriverError):
+        RoboClawDriver("/dev/does-not-exist", timeout_s=0.01).open()
+    with pytest.raises(ValueError):
+        RoboClawDriver("/dev/null", address=0x10)
+    with bench() as b:
+        driver = driver_for(b)
+        driver.stop()  # before open: fine
+        with pytest.raises(DriverError):
+            driver.read_wheel_states()
+        driver.open()
+        with pytest.raises(DriverError):
+            driver.command_wheel_speeds(1.0, 1.0)  # not enabled
+        driver.enable()
+        with pytest.raises(ValueError):
+            driver.command_wheel_speeds(float("nan"), 0.0)
+        driver.close()
+        driver.close()
+        driver.stop()
+        with pytest.raises(DriverError):
+            driver.open()
