@@ -159,6 +159,12 @@ def summarise(ep: Episodes, max_gap_episodes: int = MAX_GAP_EPISODES) -> dict[st
 
 def evaluate_policy(policy_dir: Path, env_cfg: EnvConfig, episodes: int, seed: int) -> dict[str, Any]:
     """Evaluate an exported artifact; `env_cfg` must match its observation spec and action set."""
+    return evaluate_policy_episodes(policy_dir, env_cfg, episodes, seed)[1]
+
+
+def evaluate_policy_episodes(policy_dir: Path, env_cfg: EnvConfig, episodes: int, seed: int
+                             ) -> tuple[Episodes, dict[str, Any]]:
+    """As `evaluate_policy`, also returning the per-episode records (paths, rewards)."""
     policy = OnnxPolicy(policy_dir)
     m = policy.manifest
     if env_cfg.observation.to_json() != m.observation_spec.to_json():
@@ -171,4 +177,4 @@ def evaluate_policy(policy_dir: Path, env_cfg: EnvConfig, episodes: int, seed: i
     ep, _ = run_episodes(env_cfg, policy, episodes, seed,
                          on_start=lambda env: timing.append(policy.decision_us(env)))
     ep.decision_us = timing
-    return summarise(ep)
+    return ep, summarise(ep)
