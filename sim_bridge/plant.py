@@ -9,7 +9,9 @@ Wheel dynamics (per wheel, per substep dt ≤ 1 ms): a first-order lag towards t
 where the acceleration clip stands in for the drive's current limit. A stuck wheel has ω = 0.
 
 Ground contact: the wheel surface speeds are u_l = r·ω_l and u_r = r·(1 + radius_mismatch)·ω_r;
-slip scales each by (1 − s) with s ~ N(0, slip_std²) drawn per substep (white slip). Then
+slip scales each by (1 − s_i), where s_i is an Ornstein-Uhlenbeck process with standard deviation
+`slip_std` and correlation time `slip_correlation_s` (slip changes with the floor, slowly; white
+slip would average out within centimetres). Then
     v = (u_r + u_l) / 2,   ω_body = (u_r − u_l) / b     (b = wheel_base_m, the track width)
 so the right wheel turning faster than the left gives ω_body > 0: the robot turns left.
 The pose integrates ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω_body with the midpoint heading (exact for a
@@ -61,7 +63,8 @@ class PlantParams:
     max_wheel_speed_rad_s: float = 30.0  # 1.5 m/s at the rim
     encoder_counts_per_wheel_rev: float = 40960.0  # 4096 counts/motor rev × 10:1 gearbox
     radius_mismatch: float = 0.0  # right wheel radius = r·(1 + radius_mismatch)
-    slip_std: float = 0.0  # fractional white slip per substep
+    slip_std: float = 0.0  # fractional slip, stationary standard deviation
+    slip_correlation_s: float = 0.5  # how long a patch of slip lasts
     wheel_speed_noise_std: float = 0.0  # rad/s on reported wheel speeds
     gyro_enabled: bool = True
     gyro_bias_rad_s: float = 0.0
@@ -70,7 +73,8 @@ class PlantParams:
 
     def __post_init__(self) -> None:
         positive = ("wheel_radius_m", "wheel_base_m", "motor_time_constant_s", "max_wheel_accel_rad_s2",
-                    "max_wheel_speed_rad_s", "encoder_counts_per_wheel_rev", "bus_voltage_v")
+                    "max_wheel_speed_rad_s", "encoder_counts_per_wheel_rev", "bus_voltage_v",
+                    "slip_correlation_s")
         for name in positive:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -101,6 +105,7 @@ class DiffDrivePlant:
         self._angle = [0.0, 0.0]
         self._glitch_rad = [0.0, 0.0]
         self._stuck = [False, False]
+        self._slip = [0.0, 0.0]
         self._omega_body = 0.0
         self._distance = 0.0
         self._bus_voltage = self.params.bus_voltage_v
@@ -173,9 +178,12 @@ class DiffDrivePlant:
         u_left = p.wheel_radius_m * self._speed[0]
         u_right = p.wheel_radius_m * (1.0 + p.radius_mismatch) * self._speed[1]
         if p.slip_std > 0:
-            slip = self._rng.normal(0.0, p.slip_std, size=2)
-            u_left *= 1.0 - slip[0]
-            u_right *= 1.0 - slip[1]
+            # exact OU update over dt: s ← s·e^(−dt/τ) + σ·√(1 − e^(−2dt/τ))·N(0, 1)
+            decay = math.exp(-dt / p.slip_correlation_s)
+            shocks = self._rng.normal(0.0, p.slip_std * math.sqrt(1.0 - decay * decay), size=2)
+            self._slip = [self._slip[0] * decay + float(shocks[0]), self._slip[1] * decay + float(shocks[1])]
+            u_left *= 1.0 - self._slip[0]
+            u_right *= 1.0 - self._slip[1]
         v = 0.5 * (u_right + u_left)
         omega = (u_right - u_left) / p.wheel_base_m
         heading = self._yaw + 0.5 * omega * dt

@@ -46,14 +46,16 @@ class RoboClawDriver:
     serial_timeout_s: the controller's own stop-on-silence timeout armed by enable() (0 = off).
     accel_rad_s2: wheel acceleration for speed commands (command 40); None uses command 37 and the
         controller's default acceleration.
-    min_battery_v: enable() refuses (DriverFault) below this main battery voltage; None = no check.
+    min_battery_v: below this main battery voltage (V) enable() refuses and read_wheel_states()
+        raises (DriverFault "MAIN_BATTERY_LOW"; checked with command 24 at most once per
+        `battery_check_period_s`); None leaves it to the controller's own status bits.
     """
 
     def __init__(self, port: str, baudrate: int = DEFAULT_BAUDRATE, address: int = DEFAULT_ADDRESS,
                  transmissions: tuple[Transmission, Transmission] = DEFAULT_TRANSMISSIONS,
                  timeout_s: float = 0.05, retries: int = 2, serial_timeout_s: float = 0.5,
                  accel_rad_s2: float | None = 40.0, min_battery_v: float | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 battery_check_period_s: float = 1.0, clock: Callable[[], float] = time.monotonic) -> None:
         if not codec.MIN_ADDRESS <= address <= codec.MAX_ADDRESS:
             raise ValueError(f"address must be 0x80..0x87, got {address:#x}")
         if not (timeout_s > 0 and math.isfinite(timeout_s)):
@@ -73,6 +75,8 @@ class RoboClawDriver:
         self.serial_timeout_s = serial_timeout_s
         self.accel_rad_s2 = accel_rad_s2
         self.min_battery_v = min_battery_v
+        self.battery_check_period_s = battery_check_period_s
+        self._battery_checked_s = -math.inf
         self._clock = clock
         self._serial: serial.SerialBase | None = None
         self._lock = threading.Lock()
@@ -163,6 +167,18 @@ class RoboClawDriver:
     def _read_encoders(self) -> tuple[int, int]:
         return self._read(Cmd.READ_ENCODERS, lambda r: codec.decode_encoders(self.address, r))
 
+    def _check_battery(self, force: bool = False) -> None:
+        if self.min_battery_v is None:
+            return
+        now = self._clock()
+        if not force and now - self._battery_checked_s < self.battery_check_period_s:
+            return
+        volts = self.read_battery_voltage()
+        self._battery_checked_s = now
+        if volts < self.min_battery_v:
+            raise DriverFault(f"main battery {volts:.1f} V is below {self.min_battery_v:.1f} V",
+                              ("MAIN_BATTERY_LOW",))
+
     def _raise_on_errors(self, status: int) -> None:
         errors = codec.status_names(status & codec.STATUS_ERROR_MASK)
         if errors:
@@ -193,11 +209,7 @@ class RoboClawDriver:
         """Check status and battery, arm the serial timeout (command 14), command zero speed.
         Raises DriverFault on controller errors or a low battery, DriverTimeout if it is silent."""
         self._raise_on_errors(self.read_status())
-        if self.min_battery_v is not None:
-            volts = self.read_battery_voltage()
-            if volts < self.min_battery_v:
-                raise DriverFault(f"main battery {volts:.1f} V is below {self.min_battery_v:.1f} V",
-                                  ("MAIN_BATTERY_LOW",))
+        self._check_battery(force=True)
         self._write(codec.encode_set_serial_timeout_request(self.address, self.serial_timeout_s))
         self._write(codec.encode_mixed_speed_request(self.address, 0, 0))
         self._enabled = True
@@ -220,8 +232,8 @@ class RoboClawDriver:
     def read_wheel_states(self) -> WheelStates:
         """Read status (90), encoders (78) and speeds (108): three short transactions.
         Raises DriverFault on controller errors, DriverTimeout / ProtocolError on link trouble."""
-        status = self.read_status()
-        self._raise_on_errors(status)
+        self._raise_on_errors(self.read_status())
+        self._check_battery()
         counts = self._read_encoders()
         speeds = self._read(Cmd.READ_SPEEDS, lambda r: codec.decode_speeds(self.address, r))
         stamp = self._clock()

@@ -171,6 +171,16 @@ def test_under_voltage_is_a_driver_fault() -> None:
         driver.enable()
 
 
+def test_host_side_battery_threshold_is_checked_while_running() -> None:
+    with bench() as b, driver_for(b, min_battery_v=20.0, battery_check_period_s=0.0) as driver:
+        driver.enable()
+        assert driver.read_wheel_states().ok
+        b.plant.set_bus_voltage(15.0)  # above the controller's own trip level, below ours
+        with pytest.raises(DriverFault) as info:
+            driver.read_wheel_states()
+        assert info.value.faults == ("MAIN_BATTERY_LOW",)
+
+
 def test_lifecycle_and_bad_input() -> None:
     with pytest.raises(DriverError):
         RoboClawDriver("/dev/does-not-exist", timeout_s=0.01).open()

@@ -163,3 +163,19 @@ def test_bad_params_name_the_field() -> None:
 
 def _fast() -> dict[str, float]:
     return {"motor_time_constant_s": 1e-3, "max_wheel_accel_rad_s2": 1e6, "encoder_counts_per_wheel_rev": 1e9}
+
+
+def test_slip_is_correlated_and_drifts_the_pose() -> None:
+    params = PlantParams(slip_std=0.05, slip_correlation_s=0.5, **_fast())
+    finals = []
+    for seed in (1, 2):
+        plant = DiffDrivePlant(params, seed=seed)
+        run(plant, 10.0, 10.0, 10.0)
+        finals.append(plant.pose)
+    # 5 m nominal; correlated slip of 5 % leaves centimetres of error and a heading drift
+    # (white slip at 1 kHz would average out to about a millimetre)
+    for x, _y, yaw in finals:
+        assert abs(x - 5.0) > 0.005
+        assert abs(x - 5.0) < 0.5
+        assert abs(yaw) > 1e-3
+    assert finals[0] != finals[1]
