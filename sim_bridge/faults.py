@@ -241,9 +241,10 @@ class FaultInjector:
         return p.silent_for_s is None or t < p.silent_after_s + p.silent_for_s
 
     # --- timed events ---
-    def due_events(self) -> list[FaultEvent]:
-        """Events whose time has come and that were not handed out before (each exactly once)."""
-        t = self.elapsed_s()
+    def due_events(self, now: float | None = None) -> list[FaultEvent]:
+        """Events whose time has come by clock time `now` (default: the clock) and that were not
+        handed out before (each exactly once)."""
+        t = (self._now() if now is None else now) - self._t0
         with self._lock:
             due = [e for e in self._pending if e.at_s <= t]
             self._pending = [e for e in self._pending if e.at_s > t]

@@ -36,7 +36,9 @@ class SimMotorDriver:
     now: monotonic clock (s); plant time follows it from the first call on.
     cmd_timeout_s: drive-side watchdog; 0 disables it.
     faults: a FaultPlan / FaultInjector timed on `now` (stuck wheel, under-voltage, glitch,
-        reset); frame-level faults (drop, corrupt) have no meaning without a wire and are ignored.
+        reset), applied within one supervision period (10 ms) of their time however seldom the
+        driver is called; frame-level faults (drop, corrupt, silence) have no meaning without a
+        wire and are ignored.
     """
 
     def __init__(self, plant: DiffDrivePlant | None = None, now: Callable[[], float] = time.monotonic,
@@ -67,22 +69,27 @@ class SimMotorDriver:
         deadline, so a long silence stops the wheels when the watchdog lapses, not at the next call.
         """
         now = self._now()
-        if self._faults is not None:
-            for event in self._faults.due_events():
-                # a reset is a reboot: outputs off, back to unarmed, encoders count from zero
-                if not apply_to_plant(event, self.plant) and event.kind == "reset":
-                    self._disarm()
-                    self._position_offset = self.plant.wheel_positions_rad()
         target = now - self._t0
         while (t := self.plant.t_s) < target:
+            self._apply_faults(t + self._t0)
             step_to = min(target, t + SUPERVISION_PERIOD_S)
             if self._enabled and self.cmd_timeout_s > 0:
                 step_to = min(step_to, self._last_cmd_s - self._t0 + self.cmd_timeout_s)
             if step_to > t:
                 self.plant.advance_to(step_to)
             self._supervise(step_to + self._t0)
+        self._apply_faults(now)
         self._supervise(now)
         return now
+
+    def _apply_faults(self, now: float) -> None:
+        if self._faults is None:
+            return
+        for event in self._faults.due_events(now):
+            # a reset is a reboot: outputs off, back to unarmed, encoders count from zero
+            if not apply_to_plant(event, self.plant) and event.kind == "reset":
+                self._disarm()
+                self._position_offset = self.plant.wheel_positions_rad()
 
     def _supervise(self, now: float) -> None:
         if not self._enabled:

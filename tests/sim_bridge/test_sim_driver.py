@@ -91,3 +91,23 @@ def test_lifecycle() -> None:
     driver.stop()
     with pytest.raises(DriverError):
         driver.read_wheel_states()
+
+
+def test_timed_faults_land_at_their_time_between_calls() -> None:
+    def positions(spec: str) -> list[float]:
+        clock = FakeClock()
+        with SimMotorDriver(now=clock, cmd_timeout_s=0.0, faults=FaultPlan.parse(spec)) as d:
+            d.enable()
+            d.command_wheel_speeds(10.0, 10.0)
+            clock.t += 1.5  # one call covers the glitch time
+            seen = [d.read_wheel_states().positions_rad[0]]
+            clock.t += 1.0  # the reset at 2 s disarms the drive: the wheels spin down from then on
+            seen.append(d.read_wheel_states().positions_rad[0])
+            seen.append(d.plant.wheel_velocities_rad_s()[0])
+            return seen
+
+    clean, faulty = positions("none"), positions("glitch_at_s=1,reset_at_s=2")
+    assert faulty[0] - clean[0] == pytest.approx(1.0)  # the encoder jumped by glitch_rad
+    assert clean[2] == pytest.approx(10.0)
+    assert faulty[2] < 0.5  # stopped since the reset at 2 s, not since this call at 2.5 s
+    assert faulty[1] < 2.0  # counts restart at the reboot
