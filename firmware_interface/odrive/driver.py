@@ -56,9 +56,12 @@ class _Listener(can.Listener):
         self._driver._on_frame(msg)
 
     def on_error(self, exc: Exception) -> None:
-        self._driver._on_link_error(exc)
-        # The Notifier retries recv() when the error is handled; pace it on a dead link.
-        time.sleep(0.05)
+        if isinstance(exc, can.CanError | OSError):
+            self._driver._on_link_error(exc)
+            # The Notifier retries recv() when the error is handled; pace it on a dead link.
+            time.sleep(0.05)
+        # Anything else is one garbled line from a serial adapter (python-can's slcan parser
+        # raises ValueError/IndexError on it): the next frame is fine, keep listening.
 
 
 class ODriveCanDriver:
@@ -67,9 +70,10 @@ class ODriveCanDriver:
     bus_config: how to open the bus (any python-can interface, explicit arguments).
     node_ids: (left, right) CANSimple node ids.
     transmissions: (left, right) wheel ↔ motor transmissions; the mirrored motor has sign -1.
-    watchdog_timeout_s: the drive's watchdog timeout as configured on the drive; commands must be
-        streamed faster than this or the drive disarms (documented contract, not configurable
-        over CANSimple 0.6).
+    watchdog_timeout_s: the drive's watchdog timeout as configured on the drive (odrivetool:
+        `axis.config.watchdog_timeout`); CANSimple 0.6 has no message to set it, so this records
+        the deployment's expectation: commands must be streamed faster than this or the drive
+        disarms with WATCHDOG_TIMER_EXPIRED (then `read_wheel_states` raises DriverFault).
     heartbeat_timeout_s: heartbeats older than this → DriverTimeout (3 missed at 100 ms).
     feedback_timeout_s: encoder estimates older than this → DriverTimeout.
     vel_limit_rev_s, current_limit_a: sent with Set_Limits on enable (motor side).
@@ -113,6 +117,9 @@ class ODriveCanDriver:
         self.send_timeout_s = send_timeout_s
         self._clock = clock
         self._lock = threading.Lock()
+        # stop() may come from another thread (a signal handler, a supervisor); serial adapters
+        # must not interleave two frames' bytes.
+        self._send_lock = threading.Lock()
         self._feedback = {n: _Feedback() for n in node_ids}
         self._pos_offset_rev: dict[int, float] = {}
         self._bus: can.BusABC | None = None
@@ -139,8 +146,12 @@ class ODriveCanDriver:
         bus = open_bus(config)
         try:
             # Flush RX: frames queued before we opened describe a past we did not command.
-            while bus.recv(timeout=0) is not None:
-                pass
+            for _ in range(10_000):
+                try:
+                    if bus.recv(timeout=0) is None:
+                        break
+                except (ValueError, IndexError):
+                    continue  # a garbled partial line left on a serial adapter's port
             self._notifier = can.Notifier(bus, [_Listener(self)], timeout=0.02)
         except Exception:
             bus.shutdown()
@@ -291,9 +302,15 @@ class ODriveCanDriver:
         if notifier is not None:
             notifier.stop(timeout=1.0)
         if bus is not None:
-            # close must not raise; the bus is gone either way
-            with contextlib.suppress(Exception):
+            try:
                 bus.shutdown()
+            except Exception:  # close must not raise; the bus is gone either way
+                # python-can 4.6's slcan shutdown writes "C" before closing its port, so on a
+                # vanished adapter it raises and leaks the port's fd: close the port ourselves.
+                port = getattr(bus, "serialPortOrig", None)
+                if port is not None:
+                    with contextlib.suppress(Exception):
+                        port.close()
 
     def __enter__(self) -> Self:
         self.open()
@@ -347,7 +364,8 @@ class ODriveCanDriver:
                           is_remote_frame=frame.is_remote,
                           dlc=frame.dlc if frame.dlc is not None else len(frame.data), check=True)
         try:
-            bus.send(msg, timeout=self.send_timeout_s)
+            with self._send_lock:
+                bus.send(msg, timeout=self.send_timeout_s)
         except (can.CanError, OSError, ValueError) as exc:
             raise DriverError(f"CAN send failed: {exc}") from exc
 

@@ -174,3 +174,35 @@ def test_stop_releases_everything() -> None:
     with pytest.raises(ValueError):
         SlcanAdapter(bus, "serial")
     bus.shutdown()
+
+
+def test_driver_over_slcan_reports_a_dead_adapter() -> None:
+    from firmware_interface.can_bus import CanBusConfig
+    from firmware_interface.odrive.driver import ODriveCanDriver
+    from firmware_interface.types import DriverError
+    from sim_bridge.odrive_sim import SimODrive
+    from sim_bridge.plant import DiffDrivePlant
+
+    channel = f"slcan-{uuid.uuid4().hex[:8]}"
+    sim_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    adapter_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    sim = SimODrive(DiffDrivePlant(), sim_bus)
+    adapter = SlcanAdapter(adapter_bus, "pty")
+    sim.start()
+    adapter.start()
+    driver = ODriveCanDriver(CanBusConfig("slcan", adapter.url))
+    try:
+        driver.open()
+        driver.enable()
+        driver.command_wheel_speeds(1.0, 1.0)
+        assert driver.read_wheel_states().ok
+        adapter.stop()  # the USB adapter is unplugged: the pty goes away under the host
+        time.sleep(0.4)
+        with pytest.raises(DriverError):  # a link error or a heartbeat timeout, never a hang
+            driver.read_wheel_states()
+        driver.stop()  # still never raises
+    finally:
+        driver.close()
+        sim.stop()
+        sim_bus.shutdown()
+        adapter_bus.shutdown()
