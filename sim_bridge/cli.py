@@ -75,12 +75,14 @@ def parse_plant(spec: str) -> object:
 def run(args: argparse.Namespace) -> int:
     from sim_bridge.faults import FaultPlan, FaultSpecError
     from sim_bridge.plant import PlantParams
-    from sim_bridge.process import SimFirmware, SimFirmwareConfig
+    from sim_bridge.process import SimFirmware, SimFirmwareConfig, valid_link
 
     try:
         faults = FaultPlan.parse(args.faults)
     except FaultSpecError as exc:
         raise UserInputError(f"--faults: {exc}") from None
+    if not valid_link(args.link):
+        raise UserInputError(f"--link {args.link}: expected pty or tcp:PORT (PORT 0..65535, 0 = any free)")
     plant = parse_plant(args.plant)
     assert isinstance(plant, PlantParams)
     if args.ground_truth is not None and not args.ground_truth.parent.is_dir():

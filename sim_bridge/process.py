@@ -48,6 +48,8 @@ class SimFirmwareConfig:
     def __post_init__(self) -> None:
         if self.protocol not in PROTOCOLS:
             raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {self.protocol!r}")
+        if not valid_link(self.link):
+            raise ValueError(f"link must be pty or tcp:PORT with PORT 0..65535, got {self.link!r}")
         if not self.watchdog_timeout_s >= 0:
             raise ValueError(f"watchdog timeout must be >= 0 s, got {self.watchdog_timeout_s}")
         if self.baudrate <= 0:
@@ -56,6 +58,14 @@ class SimFirmwareConfig:
             raise ValueError(f"physics rate must be 10..10000 Hz, got {self.rate_hz}")
         if not 0 < self.ground_truth_hz <= 1000:
             raise ValueError(f"ground-truth rate must be 0..1000 Hz, got {self.ground_truth_hz}")
+
+
+def valid_link(link: str) -> bool:
+    """"pty" or "tcp:PORT" with PORT 0..65535 (0 = a free port)."""
+    if link == "pty":
+        return True
+    port = link[4:] if link.startswith("tcp:") else ""
+    return port.isdigit() and int(port) <= 65535
 
 
 class SimFirmware:

@@ -264,8 +264,10 @@ class SimRoboClaw:
             self._tick_locked(self._now() if now is None else now)
 
     def _tick_locked(self, now: float) -> None:
+        # the link and physics threads both tick; a stamp taken just before the other's tick
+        # must not run the firmware's time backwards
         dt = max(0.0, now - self._last_tick)
-        self._last_tick = now
+        self._last_tick = max(self._last_tick, now)
         if self.faults is not None:
             for event in self.faults.due_events():
                 if not apply_to_plant(event, self.plant) and event.kind == "reset":

@@ -168,3 +168,11 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str], expected: str) -> Non
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
     assert expected in lines[0]
+
+
+def test_odrive_bad_tcp_port_is_one_line() -> None:
+    result = subprocess.run([*CLI, "--protocol", "odrive-can", "--link", "tcp:99999"], capture_output=True,
+                            text=True, timeout=30, stdin=subprocess.DEVNULL)
+    assert result.returncode == 2
+    assert "tcp:PORT" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
