@@ -106,6 +106,22 @@ class Received:
         self.session.close()
 
 
+def warm_matplotlib() -> None:
+    """matplotlib keeps the font files it has drawn with open in a process-wide cache: draw
+    once before leak-checked tests that write PNGs, so the cached font is not counted."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    ax.set_title("warm-up")
+    fig.savefig(io.BytesIO(), format="png")
+    plt.close(fig)
+
+
 def wait_linked(publish: Callable[[], None], received: Received, timeout_s: float = 5.0) -> None:
     """Publish probes until the subscriber sees one, then forget them.
 

@@ -1,0 +1,190 @@
+"""`robot-stack monitor`: subscribe to a robot's telemetry, show it live, record it.
+
+A zenoh client session connects to the runtime (default `tcp/127.0.0.1:7447`) and subscribes to
+`robot/<id>/**` (or `robot/*/**`). zenoh's callback thread only enqueues `(key, payload,
+receive time)`; the main thread decodes, records and renders, so a slow terminal never stalls
+zenoh's thread. SIGINT and SIGTERM stop it cleanly: the subscriber is undeclared, the session
+closed and the recording flushed before exit.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING, TextIO
+
+from robot_stack.telemetry.keys import check_robot_id, subscription_key
+from robot_stack.telemetry.recording import RecordingWriter
+from robot_stack.telemetry.view import CLEAR_HOME, MonitorView
+from robot_stack.telemetry.zenoh_config import DEFAULT_ENDPOINT, make_zenoh_config
+
+if TYPE_CHECKING:
+    import zenoh
+
+# Exit codes: 0 telemetry seen, 1 nothing received or nothing to connect to (bad input: 2).
+EXIT_NO_DATA = 1
+
+
+@dataclass(frozen=True, slots=True)
+class MonitorOptions:
+    """What `robot-stack monitor` was asked to do (durations in seconds)."""
+
+    connect: str = DEFAULT_ENDPOINT
+    robot_id: str | None = None
+    record: Path | None = None
+    duration_s: float | None = None
+    json_output: bool = False
+    allow_non_loopback: bool = False
+    tty_refresh_s: float = 0.5
+    line_period_s: float = 1.0
+
+
+def run_monitor(options: MonitorOptions, out: TextIO | None = None, err: TextIO | None = None) -> int:
+    """Run until SIGINT/SIGTERM or `duration_s`; returns the exit code.
+
+    Raises `UserInputError` (exit 2) for a bad endpoint, robot id or recording path. Nothing
+    listening at `connect`, or no telemetry received, prints one line on `err` and returns 1.
+    """
+    import zenoh
+
+    out = sys.stdout if out is None else out
+    err = sys.stderr if err is None else err
+    if options.robot_id is not None:
+        check_robot_id(options.robot_id, source="monitor --robot")
+    key = subscription_key(options.robot_id)
+    config = make_zenoh_config("client", connect=[options.connect],
+                               allow_non_loopback=options.allow_non_loopback, source="monitor --connect")
+    writer = RecordingWriter(options.record, source=options.connect, key=key) if options.record else None
+    try:
+        try:
+            session = zenoh.open(config)
+        except zenoh.ZError:
+            print(f"monitor: cannot connect to {options.connect}: nothing is listening there "
+                  "(start `robot-stack run` or `robot-stack demo` first, or pass --connect)", file=err)
+            return EXIT_NO_DATA
+        try:
+            view = _watch(session, key, options, writer, out)
+        finally:
+            session.close()  # type: ignore[no-untyped-call]
+    finally:
+        if writer is not None:
+            writer.close()
+    elapsed = view.elapsed_s
+    if options.json_output:
+        summary = view.view.summary(elapsed)
+        summary["recorded_lines"] = writer.lines if writer else 0
+        summary["record"] = str(options.record) if options.record else None
+        print(json.dumps(summary), file=out)
+    if view.view.messages == 0:
+        print(f"monitor: no telemetry on {key} from {options.connect} in {elapsed:.1f} s "
+              "(is the runtime running, and is --robot its id?)", file=err)
+        return EXIT_NO_DATA
+    if not options.json_output:
+        recorded = f"; recorded {writer.lines} messages to {options.record}" if writer else ""
+        robots = ", ".join(sorted(view.view.robots)) or "-"
+        print(f"monitor: {view.view.messages} messages in {elapsed:.1f} s from {robots}{recorded}", file=out)
+    return 0
+
+
+@dataclass
+class _Watched:
+    view: MonitorView
+    elapsed_s: float
+
+
+def _watch(
+    session: zenoh.Session, key: str, options: MonitorOptions, writer: RecordingWriter | None, out: TextIO
+) -> _Watched:
+    inbox: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        # zenoh's thread: enqueue only. Receive time is wall clock so recordings from different
+        # machines line up; the monitor is not control code.
+        inbox.put((str(sample.key_expr), sample.payload.to_bytes(), time.time()))
+
+    view = MonitorView(options.connect, key)
+    tty = out.isatty() and not options.json_output
+    period = options.tty_refresh_s if tty else options.line_period_s
+    started = time.monotonic()
+    next_render = started  # show at once that we are connected and waiting
+    deadline = started + options.duration_s if options.duration_s is not None else None
+    subscriber = session.declare_subscriber(key, on_sample)
+    try:
+        with _stop_on_signals() as stop:
+            while not stop.is_set():
+                now = time.monotonic()
+                if deadline is not None and now >= deadline:
+                    break
+                _drain(inbox, view, writer, timeout_s=min(0.05, period))
+                if writer is not None:
+                    writer.maybe_flush()
+                now = time.monotonic()
+                if now >= next_render:
+                    next_render = now + period
+                    view.update_rates(now)
+                    if options.json_output:
+                        continue
+                    if tty:
+                        out.write(CLEAR_HOME + view.render_block(now - started, _name(options.record)) + "\n")
+                    else:
+                        out.write(view.render_line(now - started) + "\n")
+                    out.flush()
+    finally:
+        subscriber.undeclare()  # type: ignore[no-untyped-call]
+        _drain(inbox, view, writer, timeout_s=0.0)  # what arrived before the undeclare
+    return _Watched(view, time.monotonic() - started)
+
+
+def _drain(
+    inbox: queue.SimpleQueue[tuple[str, bytes, float]], view: MonitorView, writer: RecordingWriter | None,
+    timeout_s: float,
+) -> None:
+    try:
+        item = inbox.get(timeout=timeout_s) if timeout_s > 0 else inbox.get_nowait()
+    except queue.Empty:
+        return
+    while True:
+        key, payload, rx_s = item
+        if writer is not None:
+            writer.write(key, rx_s, payload)
+        try:
+            decoded = json.loads(payload)
+        except ValueError:
+            decoded = None
+        view.ingest(key, decoded)
+        try:
+            item = inbox.get_nowait()
+        except queue.Empty:
+            return
+
+
+def _name(path: Path | None) -> str | None:
+    return str(path) if path is not None else None
+
+
+@contextmanager
+def _stop_on_signals() -> Iterator[threading.Event]:
+    """An event set by SIGINT/SIGTERM while inside; the previous handlers come back after."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop  # signals are delivered to the main thread only; the caller stops us
+        return
+
+    def handler(_signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
