@@ -88,6 +88,26 @@ def test_drives_and_reads_back_what_the_plant_does() -> None:
         assert b.firmware.state()["commanded_counts_s"] == [0.0, 0.0]
 
 
+def test_wire_bytes_of_a_speed_command() -> None:
+    seen: list[bytes] = []
+
+    class Recorder(Mangler):
+        def receive(self, data: bytes, t: float | None = None) -> list[bytes]:
+            seen.append(data)
+            return super().receive(data, t)
+
+    with bench() as b:
+        b.server.device = Recorder(b.firmware, lambda n, reply: reply)
+        with driver_for(b, accel_rad_s2=20.0) as driver:
+            driver.enable()
+            seen.clear()
+            driver.command_wheel_speeds(10.0, 10.0)
+            wire = b"".join(seen)
+    # 10 rad/s · 10:1 · 4096 counts/rev / 2π = 65,189.9 counts/s, M2 mirrored; 20 rad/s² → 130,379.7
+    assert wire == codec.encode_mixed_speed_accel_request(A, 130_380, 65_190, -65_190)
+    assert wire[:2] == bytes((0x80, 40))
+
+
 def test_positions_survive_the_32_bit_counter_wrap() -> None:
     with bench() as b:
         near_top = (2**31 - 2000).to_bytes(4, "big", signed=True)
