@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import signal
 import sys
@@ -42,6 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate-hz", type=float, default=1000.0, help="physics rate (default 1000)")
     parser.add_argument("--plant", default="", metavar="KEY=VALUE,...",
                         help="override plant parameters, e.g. radius_mismatch=0.01,slip_std=0.02")
+    parser.add_argument("--start-pose", default="0,0,0", metavar="X_M,Y_M,YAW_RAD",
+                        help="the robot's true starting pose in the world frame (default 0,0,0)")
     parser.add_argument("--exit-on-stdin-eof", action="store_true",
                         help="also exit when stdin closes (for a parent process that may die)")
 
@@ -84,6 +87,12 @@ def run(args: argparse.Namespace) -> int:
     if not valid_link(args.link):
         raise UserInputError(f"--link {args.link}: expected pty or tcp:PORT (PORT 0..65535, 0 = any free)")
     plant = parse_plant(args.plant)
+    try:
+        x, y, yaw = (float(v) for v in args.start_pose.split(","))
+    except ValueError:
+        raise UserInputError(f"--start-pose {args.start_pose}: expected X_M,Y_M,YAW_RAD") from None
+    if not all(math.isfinite(v) for v in (x, y, yaw)):
+        raise UserInputError(f"--start-pose {args.start_pose}: values must be finite")
     assert isinstance(plant, PlantParams)
     if args.ground_truth is not None and not args.ground_truth.parent.is_dir():
         raise UserInputError(f"--ground-truth {args.ground_truth}: directory {args.ground_truth.parent} "
@@ -92,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         config = SimFirmwareConfig(protocol=args.protocol, link=args.link, faults=faults,
                                    watchdog_timeout_s=args.watchdog_timeout_s, baudrate=args.baud,
                                    seed=args.seed, rate_hz=args.rate_hz, ground_truth_hz=args.ground_truth_hz,
-                                   ground_truth_path=args.ground_truth, plant=plant)
+                                   ground_truth_path=args.ground_truth, plant=plant, start_pose=(x, y, yaw))
     except ValueError as exc:
         raise UserInputError(f"sim-firmware: {exc}") from None
 

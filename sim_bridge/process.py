@@ -44,6 +44,7 @@ class SimFirmwareConfig:
     ground_truth_hz: float = 50.0
     ground_truth_path: Path | None = None
     plant: PlantParams = field(default_factory=PlantParams)
+    start_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)  # x_m, y_m, yaw_rad in the world frame
 
     def __post_init__(self) -> None:
         if self.protocol not in PROTOCOLS:
@@ -76,7 +77,7 @@ class SimFirmware:
 
     def __init__(self, config: SimFirmwareConfig) -> None:
         self.config = config
-        self.plant = DiffDrivePlant(config.plant, seed=config.seed)
+        self.plant = DiffDrivePlant(config.plant, seed=config.seed, pose=config.start_pose)
         self.faults = FaultInjector(config.faults)
         self._stoppers: list[Any] = []
         self._firmware_state: Any = dict

@@ -136,7 +136,8 @@ def test_odrive_ready_line_and_slcan_host(tmp_path: Path) -> None:
     from firmware_interface.odrive.driver import ODriveCanDriver
 
     truth = tmp_path / "truth.jsonl"
-    with sim_firmware("--protocol", "odrive-can", "--ground-truth", str(truth)) as (proc, ready):
+    args = ("--protocol", "odrive-can", "--ground-truth", str(truth), "--start-pose", "1.0,2.0,1.5707963")
+    with sim_firmware(*args) as (proc, ready):
         assert ready["protocol"] == "odrive-can"
         assert ready["node_ids"] == [0, 1]
         with ODriveCanDriver(CanBusConfig("slcan", ready["link"]), watchdog_timeout_s=0.5) as driver:
@@ -148,7 +149,8 @@ def test_odrive_ready_line_and_slcan_host(tmp_path: Path) -> None:
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=5.0) == 0
     records = read_truth(truth)
-    assert max(r["x_m"] for r in records) > 0.02
+    assert records[0]["x_m"] == pytest.approx(1.0, abs=1e-3)
+    assert max(r["y_m"] for r in records) > 2.02  # started facing +y, drove forward
     assert set(records[-1]["firmware"]) == {"0", "1"}
 
 
@@ -159,6 +161,7 @@ def test_odrive_ready_line_and_slcan_host(tmp_path: Path) -> None:
     (["--protocol", "roboclaw-serial", "--plant", "wheel_radius_m=-1"], "wheel_radius_m"),
     (["--protocol", "roboclaw-serial", "--ground-truth", "/no/such/dir/gt.jsonl"], "/no/such/dir"),
     (["--protocol", "can"], "--protocol"),
+    (["--protocol", "roboclaw-serial", "--start-pose", "1,2"], "--start-pose"),
 ])
 def test_bad_input_is_one_line_and_exit_2(args: list[str], expected: str) -> None:
     result = subprocess.run([*CLI, *args], capture_output=True, text=True, timeout=30,
