@@ -142,6 +142,7 @@ class SimMotorDriver:
             raise DriverError("SimMotorDriver is closed")
         self._opened = True
         self._sync()
+        self._position_offset = self.plant.wheel_positions_rad()  # positions count from open()
 
     def enable(self) -> None:
         """Clear latched faults and arm the drive (and its watchdog). Raises DriverFault if a
