@@ -104,12 +104,13 @@ class _Watched:
 def _watch(
     session: zenoh.Session, key: str, options: MonitorOptions, writer: RecordingWriter | None, out: TextIO
 ) -> _Watched:
-    inbox: queue.SimpleQueue[tuple[str, bytes, float]] = queue.SimpleQueue()
+    inbox: queue.SimpleQueue[tuple[str, bytes, float, float]] = queue.SimpleQueue()
 
     def on_sample(sample: zenoh.Sample) -> None:
-        # zenoh's thread: enqueue only. Receive time is wall clock so recordings from different
-        # machines line up; the monitor is not control code.
-        inbox.put((str(sample.key_expr), sample.payload.to_bytes(), time.time()))
+        # zenoh's thread: enqueue only. The recorded receive time is wall clock so recordings
+        # from different machines line up (the monitor is not control code); the view uses
+        # the monotonic one.
+        inbox.put((str(sample.key_expr), sample.payload.to_bytes(), time.time(), time.monotonic()))
 
     view = MonitorView(options.connect, key)
     tty = out.isatty() and not options.json_output
@@ -134,9 +135,10 @@ def _watch(
                     if options.json_output:
                         continue
                     if tty:
-                        out.write(CLEAR_HOME + view.render_block(now - started, _name(options.record)) + "\n")
+                        block = view.render_block(now - started, _name(options.record), now)
+                        out.write(CLEAR_HOME + block + "\n")
                     else:
-                        out.write(view.render_line(now - started) + "\n")
+                        out.write(view.render_line(now - started, now) + "\n")
                     out.flush()
     finally:
         subscriber.undeclare()  # type: ignore[no-untyped-call]
@@ -145,7 +147,8 @@ def _watch(
 
 
 def _drain(
-    inbox: queue.SimpleQueue[tuple[str, bytes, float]], view: MonitorView, writer: RecordingWriter | None,
+    inbox: queue.SimpleQueue[tuple[str, bytes, float, float]], view: MonitorView,
+    writer: RecordingWriter | None,
     timeout_s: float,
 ) -> None:
     try:
@@ -153,14 +156,14 @@ def _drain(
     except queue.Empty:
         return
     while True:
-        key, payload, rx_s = item
+        key, payload, rx_unix_s, rx_mono_s = item
         if writer is not None:
-            writer.write(key, rx_s, payload)
+            writer.write(key, rx_unix_s, payload)
         try:
             decoded = json.loads(payload)
         except ValueError:
             decoded = None
-        view.ingest(key, decoded)
+        view.ingest(key, decoded, rx_mono_s)
         try:
             item = inbox.get_nowait()
         except queue.Empty:

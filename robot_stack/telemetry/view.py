@@ -29,6 +29,7 @@ from robot_stack.telemetry.records import (
 )
 
 CLEAR_HOME = "\x1b[H\x1b[J"  # cursor home, clear to end of screen
+STALE_AFTER_S = 1.0  # no message from a robot for this long: say so (runtime gone or link down)
 
 
 @dataclass
@@ -41,6 +42,7 @@ class RobotState:
     last_tick: int | None = None
     tick_gaps: int = 0
     last_event: EventRecord | None = None
+    last_rx_s: float | None = None
 
 
 class MonitorView:
@@ -57,8 +59,9 @@ class MonitorView:
         self._rate_counts: dict[tuple[str, str], int] = {}
         self._rate_since_s: float | None = None
 
-    def ingest(self, key: str, payload: Any) -> None:
-        """Take one message: `payload` is the decoded JSON (or None when it was not JSON)."""
+    def ingest(self, key: str, payload: Any, rx_s: float | None = None) -> None:
+        """Take one message: `payload` is the decoded JSON (or None when it was not JSON);
+        `rx_s` is the monitor's own monotonic receive time (for the staleness warning)."""
         self.messages += 1
         parts = split_key(key)
         if parts is None:
@@ -66,6 +69,7 @@ class MonitorView:
             return
         robot_id, topic = parts
         robot = self.robots.setdefault(robot_id, RobotState())
+        robot.last_rx_s = rx_s
         robot.counts[topic] = robot.counts.get(topic, 0) + 1
         cls = RECORD_TYPES.get(topic)
         if cls is None:
@@ -101,24 +105,25 @@ class MonitorView:
 
     # ---- rendering -------------------------------------------------------------------------
 
-    def render_block(self, elapsed_s: float, recording: str | None = None) -> str:
-        """The live view for a terminal: one header line plus a few lines per robot."""
+    def render_block(self, elapsed_s: float, recording: str | None = None, now_s: float | None = None) -> str:
+        """The live view for a terminal: one header line plus a few lines per robot.
+        `now_s` (same clock as ingest's `rx_s`) enables the staleness warning."""
         rec = f"  recording {recording}" if recording else ""
         lines = [f"robot-stack monitor  {self.source}  {self.key}  {elapsed_s:6.1f} s  "
                  f"{self.messages} msgs  bad {self.bad_payloads}{rec}"]
         if not self.robots:
             lines.append("  waiting for telemetry ... (Ctrl-C to stop)")
         for robot_id, robot in sorted(self.robots.items()):
-            lines.extend(_robot_block(robot_id, robot))
+            lines.extend(_robot_block(robot_id, robot, _stale(robot, now_s)))
         if self.last_error:
             lines.append(f"  last bad payload: {self.last_error}")
         return "\n".join(lines)
 
-    def render_line(self, elapsed_s: float) -> str:
+    def render_line(self, elapsed_s: float, now_s: float | None = None) -> str:
         """One compact line per call, for logs and pipes (stdout not a terminal)."""
         parts = [f"{elapsed_s:.1f}s msgs={self.messages} bad={self.bad_payloads}"]
         for robot_id, robot in sorted(self.robots.items()):
-            parts.append(f"[{robot_id}] " + _robot_line(robot))
+            parts.append(f"[{robot_id}]{_stale(robot, now_s)} " + _robot_line(robot))
         if not self.robots:
             parts.append("waiting for telemetry")
         return " ".join(parts)
@@ -145,9 +150,15 @@ class MonitorView:
         }
 
 
-def _robot_block(robot_id: str, robot: RobotState) -> list[str]:
+def _stale(robot: RobotState, now_s: float | None) -> str:
+    if now_s is None or robot.last_rx_s is None or now_s - robot.last_rx_s < STALE_AFTER_S:
+        return ""
+    return f" STALE: nothing for {now_s - robot.last_rx_s:.1f} s"
+
+
+def _robot_block(robot_id: str, robot: RobotState, stale: str) -> list[str]:
     last = robot.last
-    out = [f"[{robot_id}]"]
+    out = [f"[{robot_id}]{stale}"]
     pose = last.get("pose")
     if isinstance(pose, PoseRecord):
         cov = pose.covariance

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -263,3 +264,45 @@ def test_replay_cli_smoke_in_a_subprocess(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "EKF final error vs ground truth: 0.020 m" in done.stdout
     assert png.exists()
+
+
+def test_monitor_on_a_terminal_redraws_a_block_in_place(tmp_path):
+    # stdout is a real pty here, as in an operator's terminal: the view redraws with ANSI.
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sink = ZenohSink("r1", listen=[endpoint])
+    master, slave = os.openpty()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "robot_stack", "monitor", "--connect", endpoint, "--duration-s", "1.5"],
+        stdout=slave, stderr=subprocess.PIPE, text=True,
+    )
+    os.close(slave)
+    output = b""
+    try:
+        deadline = time.monotonic() + 10.0
+        child_open = True
+        while child_open and time.monotonic() < deadline:
+            if proc.poll() is None:
+                for record in sample_records(t_s=time.monotonic()):
+                    sink.publish(record.TOPIC, record)
+            # Read as we go: a full pty buffer would block the monitor's writes.
+            if select.select([master], [], [], 0.01)[0]:
+                try:
+                    chunk = os.read(master, 65536)
+                except OSError:  # EIO: the child has closed its side
+                    chunk = b""
+                output += chunk
+                child_open = bool(chunk)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        assert proc.stderr is not None
+        proc.stderr.close()
+        os.close(master)
+        sink.close()
+    text = output.decode()
+    assert proc.returncode == 0
+    assert text.count("\x1b[H\x1b[J") >= 2  # redrawn, not scrolled
+    assert "[r1]" in text
+    assert "pose     x    1.250 m" in text

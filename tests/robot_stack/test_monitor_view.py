@@ -179,3 +179,11 @@ def test_missing_and_binary_files(tmp_path):
 def test_unwritable_recording_path_is_bad_input(tmp_path):
     with pytest.raises(UserInputError, match="cannot write the recording"):
         RecordingWriter(tmp_path / "no" / "such" / "dir.jsonl", source="s", key="k")
+
+
+def test_a_silent_robot_is_flagged_stale():
+    view = MonitorView("src", "robot/*/**")
+    view.ingest("robot/r1/loop", _loop(1), rx_s=10.0)
+    assert "STALE" not in view.render_block(1.0, now_s=10.5)
+    assert "[r1] STALE: nothing for 2.5 s" in view.render_block(3.0, now_s=12.5)
+    assert "[r1] STALE: nothing for 2.5 s" in view.render_line(3.0, now_s=12.5)
