@@ -37,6 +37,9 @@ from sim_bridge.plant import DiffDrivePlant
 from sim_bridge.sim_driver import SimMotorDriver
 
 WATCHDOG_S = 0.5  # every rig's drive-side stop-on-silence timeout
+# The ODrive driver's 0.1 s default (10 missed encoder estimates) is right on a robot; here two
+# shared cores can starve a firmware process for longer than that without anything being wrong.
+ODRIVE_FEEDBACK_TIMEOUT_S = 0.3
 HOST_SCRIPT = Path(__file__).with_name("host_stream.py")
 
 
@@ -114,7 +117,8 @@ class ODriveVirtualRig(Rig):
         self.sim.start()
 
     def driver(self) -> MotorDriver:
-        return ODriveCanDriver(CanBusConfig("virtual", self.channel), watchdog_timeout_s=WATCHDOG_S)
+        return ODriveCanDriver(CanBusConfig("virtual", self.channel), watchdog_timeout_s=WATCHDOG_S,
+                               feedback_timeout_s=ODRIVE_FEEDBACK_TIMEOUT_S)
 
     def truth(self) -> dict[str, Any]:
         return self.plant.ground_truth()
@@ -190,7 +194,8 @@ class ODriveSlcanRig(ProcessRig):
     protocol = "odrive-can"
 
     def driver(self) -> MotorDriver:
-        return ODriveCanDriver(CanBusConfig("slcan", self.link), watchdog_timeout_s=WATCHDOG_S)
+        return ODriveCanDriver(CanBusConfig("slcan", self.link), watchdog_timeout_s=WATCHDOG_S,
+                               feedback_timeout_s=ODRIVE_FEEDBACK_TIMEOUT_S)
 
 
 class RoboClawRig(ProcessRig):

@@ -78,12 +78,13 @@ def test_encoders_integrate(rig: Rig) -> None:
         driver.enable()
         stream(rig, driver, 3.0, -3.0, 0.6)  # reach the speed first
         first = driver.read_wheel_states()
-        stream(rig, driver, 3.0, -3.0, 0.6)
+        stream(rig, driver, 3.0, -3.0, 1.0)
         second = driver.read_wheel_states()
     dt = second.stamp_s - first.stamp_s
-    assert dt > 0.3
+    assert dt > 0.8
     moved = [b - a for a, b in zip(first.positions_rad, second.positions_rad, strict=True)]
-    assert moved == pytest.approx([3.0 * dt, -3.0 * dt], rel=0.1, abs=0.05)
+    # 15 %: a firmware process starved of CPU for ~0.1 s (2 shared cores) delivers stale samples
+    assert moved == pytest.approx([3.0 * dt, -3.0 * dt], rel=0.15, abs=0.05)
 
 
 def test_stop_works_in_every_state(rig: Rig) -> None:
