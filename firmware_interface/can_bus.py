@@ -40,7 +40,7 @@ class CanBusConfig:
 def open_bus(config: CanBusConfig) -> can.BusABC:
     """Open the bus described by `config`. Blocks while the adapter initialises (slcan: a few
     serial round trips; the default 2 s sleep after opening the port is disabled).
-    Raises DriverError if python-can cannot open it."""
+    Raises DriverError (naming interface and channel) if python-can cannot open it."""
     kwargs: dict[str, Any] = {"interface": config.interface, "channel": config.channel,
                               "ignore_config": True}
     if config.bitrate is not None and config.interface != "virtual":
@@ -54,5 +54,6 @@ def open_bus(config: CanBusConfig) -> can.BusABC:
     kwargs.update(config.options)
     try:
         return can.Bus(**kwargs)
-    except (can.CanError, OSError, ValueError, ImportError) as exc:
+    except (can.CanError, OSError, ValueError, TypeError, ImportError, NotImplementedError) as exc:
+        # NotImplementedError: unknown interface name; TypeError: an option it does not take
         raise DriverError(f"cannot open CAN bus {config.interface}:{config.channel}: {exc}") from exc

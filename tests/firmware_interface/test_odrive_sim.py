@@ -194,3 +194,38 @@ def test_dropped_frames_are_dropped() -> None:
         assert 10 <= len(estimates) <= 40  # about half of ~50
     finally:
         w.close()
+
+
+def test_firmware_side_frames_match_the_vendor_dbc(wire: Wire) -> None:
+    from pathlib import Path
+
+    import cantools
+    import odrive_can
+
+    dbc_path = Path(odrive_can.__file__).parent / "dbc" / "odrive-cansimple-0.6.10.dbc"
+    db = cantools.database.load_file(str(dbc_path))
+    assert isinstance(db, cantools.database.can.Database)
+    wire.send(0, codec.SetInputVel(0.0))
+    wire.request(0, Cmd.GET_ERROR)
+    wire.request(1, Cmd.GET_BUS_VOLTAGE_CURRENT)
+    frames = []
+    deadline = time.monotonic() + 0.3
+    while time.monotonic() < deadline:
+        msg = wire.host.recv(timeout=0.05)
+        if msg is not None and not msg.is_remote_frame:
+            frames.append(msg)
+    wire.host.send(can.Message(arbitration_id=0x003, is_remote_frame=True, dlc=8, is_extended_id=False))
+    wire.host.send(can.Message(arbitration_id=0x037, is_remote_frame=True, dlc=8, is_extended_id=False))
+    time.sleep(0.05)
+    while (msg := wire.host.recv(timeout=0)) is not None:
+        if not msg.is_remote_frame:
+            frames.append(msg)
+    kinds = set()
+    for frame in frames:
+        message = db.get_message_by_frame_id(frame.arbitration_id)
+        assert len(frame.data) == message.length, message.name
+        theirs = message.decode(bytes(frame.data), decode_choices=False)
+        _, ours = codec.decode(frame.arbitration_id, bytes(frame.data))
+        kinds.add(type(ours).__name__)
+        assert sorted(float(v) for v in theirs.values()) == sorted(float(v) for v in vars(ours).values())
+    assert kinds == {"Heartbeat", "EncoderEstimates", "GetError", "BusVoltageCurrent"}
