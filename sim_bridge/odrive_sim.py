@@ -68,6 +68,7 @@ class Axis:
     last_feed_s: float = -math.inf
     stalled_since_s: float | None = None
     pos_offset_rev: float = 0.0
+    hardware_fault: int = 0  # a persistent condition's error bits (see SimODrive.set_hardware_fault)
 
     @property
     def armed(self) -> bool:
@@ -161,6 +162,16 @@ class SimODrive:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.stop()
+
+    def set_hardware_fault(self, node_id: int, name: str | None) -> None:
+        """Make (or, with None, stop making) a persistent hardware fault on one axis, e.g.
+        "DRV_FAULT": its bit stays set through Clear_Errors and the axis refuses closed loop
+        while the condition lasts, as a failed gate driver or encoder would."""
+        bits = 0 if name is None else codec.AXIS_ERROR_BY_NAME[name]
+        with self._lock:
+            self.axes[node_id].hardware_fault = bits
+            if bits:
+                self.axes[node_id].disarm(bits)
 
     def snapshot(self) -> dict[str, Any]:
         """Firmware state for ground truth: per node the state, error names and set-points."""
@@ -313,7 +324,7 @@ class SimODrive:
                 axis.vel_limit_rev_s = abs(request.vel_limit_rev_s)
                 axis.current_limit_a = abs(request.current_limit_a)
             case codec.ClearErrors():
-                axis.active_errors = axis.disarm_reason = 0
+                axis.active_errors, axis.disarm_reason = axis.hardware_fault, 0
                 axis.procedure_result = ProcedureResult.SUCCESS
             case codec.Estop():
                 axis.disarm(ESTOP)

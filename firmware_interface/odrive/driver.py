@@ -204,7 +204,12 @@ class ODriveCanDriver:
                                   _fault_names(hb))
             return False
 
-        self._wait_node(confirmed, "closed-loop control")
+        try:
+            self._wait_node(confirmed, "closed-loop control")
+        except DriverError:
+            for n in self.node_ids:  # never leave one axis armed when the other refused
+                self._send_quietly(codec.encode(n, codec.SetAxisState(AxisState.IDLE)))
+            raise
         self._enabled = True
         for n in self.node_ids:  # feed the freshly armed watchdog
             self._send(codec.encode(n, codec.SetInputVel(0.0, 0.0)))

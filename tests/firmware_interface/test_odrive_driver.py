@@ -241,3 +241,18 @@ def test_close_leaves_the_axes_idle(rig: Rig) -> None:
 def test_bus_voltage_request(rig: Rig) -> None:
     with rig.driver() as driver:
         assert driver.read_bus_voltage() == pytest.approx(24.0)
+
+
+def test_one_axis_refusing_leaves_neither_armed() -> None:
+    r = Rig()
+    r.sim.start()
+    try:
+        with r.driver() as driver:
+            r.sim.set_hardware_fault(1, "DRV_FAULT")  # survives Clear_Errors: the right axis refuses
+            with pytest.raises(DriverFault) as info:
+                driver.enable()
+            assert info.value.faults == ("DRV_FAULT",)
+            time.sleep(0.05)
+            assert {a["state"] for a in r.sim.snapshot().values()} == {"IDLE"}
+    finally:
+        r.close()
