@@ -149,17 +149,24 @@ def _odrive_args(cfg: RuntimeConfig, ctx: DriverContext) -> dict[str, Any]:
     from firmware_interface.can_bus import CanBusConfig
 
     o = cfg.driver.odrive
+    if not o.channel:
+        raise UserInputError(f"{cfg.path}: [driver.odrive] channel: empty; set it or pass --link "
+                             "(e.g. the pty that sim-firmware printed)")
     return {"bus_config": CanBusConfig(o.interface, o.channel, o.bitrate, o.tty_baudrate),
             "node_ids": o.node_ids,
             "transmissions": tuple(Transmission(gear_ratio=o.gear_ratio, sign=s) for s in o.signs),
             "watchdog_timeout_s": cfg.safety.drive_watchdog_timeout_s,
             "heartbeat_timeout_s": o.heartbeat_timeout_s, "feedback_timeout_s": o.feedback_timeout_s,
             "vel_limit_rev_s": o.vel_limit_rev_s, "current_limit_a": o.current_limit_a,
-            "startup_timeout_s": o.startup_timeout_s, "clock": ctx.clock.now}
+            "startup_timeout_s": o.startup_timeout_s, "send_timeout_s": o.send_timeout_s,
+            "clock": ctx.clock.now}
 
 
 def _roboclaw_args(cfg: RuntimeConfig, ctx: DriverContext) -> dict[str, Any]:
     r = cfg.driver.roboclaw
+    if not r.port:
+        raise UserInputError(f"{cfg.path}: [driver.roboclaw] port: empty; set it or pass --link "
+                             "(e.g. the pty that sim-firmware printed)")
     return {"port": r.port, "baudrate": r.baudrate, "address": r.address,
             "transmissions": tuple(Transmission(gear_ratio=r.gear_ratio, sign=s,
                                                 counts_per_rev=r.counts_per_rev) for s in r.signs),
@@ -270,9 +277,10 @@ def build_runtime(cfg: RuntimeConfig, *, clock: Clock | None = None, sink: Telem
         e = cfg.ekf
         noise = EkfNoise(e.wheel_var_per_m, e.wheel_floor_std_m, e.gyro_std_rad_s, e.gyro_bias_walk_rad_s2,
                          e.initial_pos_std_m, e.initial_yaw_std_rad, e.initial_bias_std_rad_s)
-        # odometry implying wheels 50 % faster than their limit is a glitch, not motion
-        ekf = WheelOdometryEkf(geometry, noise, start,
-                               max_wheel_speed_rad_s=1.5 * r.max_wheel_speed_rad_s + 5.0)
+        # A wheel cannot turn further between two feedback samples than at 1.5 × its speed limit
+        # for the feedback timeout (older feedback stops the robot): more is a glitch.
+        ekf = WheelOdometryEkf(geometry, noise, start, max_wheel_step_rad=1.5 * r.max_wheel_speed_rad_s
+                               * max(cfg.safety.feedback_timeout_s, 2.0 / cfg.loop.rate_hz) + 0.5)
         plant = ctx.plant
         gyro = plant.gyro_rate_rad_s if (plant is not None and e.use_gyro) else None
         ground_truth = (lambda: plant.pose) if plant is not None else None

@@ -138,6 +138,7 @@ class OdriveConfig:
     vel_limit_rev_s: float = 20.0      # Set_Limits on enable (motor side)
     current_limit_a: float = 10.0
     startup_timeout_s: float = 1.0
+    send_timeout_s: float = 0.05       # a frame the adapter does not take within this → DriverError
 
 
 @dataclass(frozen=True)

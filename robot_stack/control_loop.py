@@ -122,6 +122,7 @@ class ControlLoop:
         self.last_sent: tuple[float, float] = (0.0, 0.0)
         self._stop_request: tuple[StopCause, str] | None = None
         self._last_positions: tuple[float, float] | None = None
+        self._last_stamp = -math.inf
         self._last_tick_s: float | None = None
         self._last_decision_s = 0.0
         self._t0 = 0.0
@@ -243,14 +244,18 @@ class ControlLoop:
         return None
 
     def _estimate(self, states: WheelStates, now: float) -> PoseEstimate:
-        positions = states.positions_rad
-        if self._last_positions is not None and self._last_tick_s is not None:
-            dt = max(now - self._last_tick_s, 1e-6)
+        # Odometry steps from one feedback sample to the next, timed by the samples' own stamps:
+        # feedback that arrives in bursts (a busy link) then gives one larger, correctly timed
+        # increment instead of a jump the EKF's plausibility gate must reject.
+        positions, stamp = states.positions_rad, states.stamp_s
+        if self._last_positions is None:
+            self._last_positions, self._last_stamp = positions, stamp
+        elif stamp > self._last_stamp:
             self.estimator.predict(positions[0] - self._last_positions[0],
-                                   positions[1] - self._last_positions[1], dt)
+                                   positions[1] - self._last_positions[1], stamp - self._last_stamp)
+            self._last_positions, self._last_stamp = positions, stamp
             if self.gyro is not None:
                 self.estimator.update_gyro(self.gyro())
-        self._last_positions = positions
         return self.estimator.estimate()
 
     def _on_decision(self, decision: Decision) -> None:

@@ -105,16 +105,18 @@ class PoseEstimator(Protocol):
 class WheelOdometryEkf:
     """The EKF above. Not thread-safe; one instance per control loop.
 
-    `max_wheel_speed_rad_s` gates wheel increments: one implying a faster wheel than that
-    (an encoder glitch or a controller reset) is rejected, counted in `rejected_odometry`, and
-    replaced by no motion with inflated covariance.
+    `max_wheel_step_rad` gates wheel increments: a step larger than any the wheels can make
+    between two accepted feedback samples (an encoder glitch, a controller reset) is rejected,
+    counted in `rejected_odometry`, and replaced by no motion with inflated covariance. The bound
+    is an angle, not a speed: feedback over a busy link arrives in bursts, so the time between
+    receive stamps says little about how far a wheel may have turned.
     """
 
     def __init__(self, geometry: DiffDriveGeometry, noise: EkfNoise, start: Pose2D,
-                 max_wheel_speed_rad_s: float | None = None) -> None:
+                 max_wheel_step_rad: float | None = None) -> None:
         self.geometry = geometry
         self.noise = noise
-        self.max_wheel_speed_rad_s = max_wheel_speed_rad_s
+        self.max_wheel_step_rad = max_wheel_step_rad
         self.x: FloatArray = np.array([start.x_m, start.y_m, wrap_angle(start.yaw_rad), 0.0, 0.0])
         self.P: FloatArray = np.diag([noise.initial_pos_std_m**2, noise.initial_pos_std_m**2,
                                       noise.initial_yaw_std_rad**2, 0.0,
@@ -129,8 +131,8 @@ class WheelOdometryEkf:
             raise ValueError(f"non-finite odometry input ({d_left_rad}, {d_right_rad}, {dt_s})")
         if dt_s <= 0:
             raise ValueError(f"dt_s must be positive, got {dt_s}")
-        limit = self.max_wheel_speed_rad_s
-        accepted = limit is None or max(abs(d_left_rad), abs(d_right_rad)) <= limit * dt_s
+        limit = self.max_wheel_step_rad
+        accepted = limit is None or max(abs(d_left_rad), abs(d_right_rad)) <= limit
         if not accepted:
             self.rejected_odometry += 1
             d_left_rad = d_right_rad = 0.0
@@ -152,7 +154,7 @@ class WheelOdometryEkf:
         floor = n.wheel_floor_std_m**2
         if not accepted:
             # we do not know how the wheels moved in this step: assume up to the limit
-            floor += (r * (limit or 0.0) * dt_s) ** 2
+            floor += (r * (limit or 0.0)) ** 2
         M = np.diag([n.wheel_var_per_m * abs(ds_l) + floor, n.wheel_var_per_m * abs(ds_r) + floor])
         Q = np.zeros((5, 5))
         Q[4, 4] = n.gyro_bias_walk_rad_s2**2 * dt_s

@@ -1,0 +1,277 @@
+"""`robot-stack demo`: the whole stack on a simulated robot, as a user first sees it.
+
+sim-firmware (a separate process: ODrive over slcan on a pty, or RoboClaw over serial) ← the
+runtime (this process: the bundled policy on paper-env2, EKF, control loop, safety) → zenoh
+telemetry on tcp/127.0.0.1:7447 (`robot-stack monitor` shows it live). Ends with a summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+EPILOG = """\
+The summary compares the policy's plan (its path on the grid, driven by the trajectory model)
+with what the simulated robot did (ground truth from sim-firmware), like the seed paper's
+Table 8. Watch it live from another terminal:
+  robot-stack monitor --connect tcp/127.0.0.1:7447
+examples:
+  robot-stack demo
+  robot-stack demo --protocol roboclaw-serial --json --png run.png
+  robot-stack demo --policy lattice --no-telemetry
+"""
+
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+CONFIGS = {"odrive-can": "hil-odrive.toml", "roboclaw-serial": "hil-roboclaw.toml"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.epilog = EPILOG
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.add_argument(
+        "--protocol",
+        choices=tuple(CONFIGS),
+        default="odrive-can",
+        help="the simulated motor controller and its wire protocol (default odrive-can)",
+    )
+    parser.add_argument(
+        "--policy",
+        choices=("onnx", "astar", "lattice"),
+        default="onnx",
+        help="onnx: the bundled trained policy in deploy/policy (default); "
+        "astar/lattice: planner-backed policies for comparison",
+    )
+    parser.add_argument(
+        "--config", metavar="FILE", help="a deployment config to use instead of deploy/config/hil-*.toml"
+    )
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.add_argument(
+        "--png",
+        metavar="FILE",
+        default="demo.png",
+        help="trajectory plot: map, planned path, EKF path, ground truth (default demo.png)",
+    )
+    parser.add_argument("--no-telemetry", action="store_true", help="do not open the zenoh session")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated plant's noise")
+
+
+class Progress:
+    """A progress line on stderr, about twice a second (a new line every 5 s when not a TTY)."""
+
+    def __init__(self, goal: Any) -> None:
+        self.goal = goal
+        self.tty = sys.stderr.isatty()
+        self.every_s = 0.5 if self.tty else 5.0
+        self.next_s = 0.0
+        self.path: list[tuple[float, float]] = []
+
+    def __call__(self, loop: Any) -> None:
+        if loop.timing.ticks % 5 == 0:
+            pose = loop.estimator.estimate().pose
+            self.path.append((pose.x_m, pose.y_m))
+        now = loop.clock.now()
+        if now < self.next_s:
+            return
+        self.next_s = now + self.every_s
+        pose = loop.estimator.estimate().pose
+        cell = loop.navigator.grid.world_to_cell(pose.x_m, pose.y_m)
+        line = (
+            f"demo: t {now - loop._t0:5.1f} s  cell ({cell[0]:2d},{cell[1]:2d}) → goal {self.goal}  "
+            f"{loop.distance_m:5.2f} m  decisions {loop.navigator.decisions:3d}  "
+            f"overruns {loop.timing.overruns}"
+        )
+        print(("\r" + line) if self.tty else line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
+
+    def done(self) -> None:
+        if self.tty:
+            print(file=sys.stderr)
+
+
+def run(args: argparse.Namespace) -> int:
+    from robot_stack.app import build_runtime, build_sink, run_mission, start_pose
+    from robot_stack.cli.run_cmd import apply_overrides
+    from robot_stack.config import load_config
+    from robot_stack.demo import GroundTruthTail, read_ground_truth, rollout, sim_firmware, to_map_frame
+    from robot_stack.errors import UserInputError
+    from robot_stack.primitives import heading_index
+
+    config_path = Path(args.config) if args.config else DEPLOY / "config" / CONFIGS[args.protocol]
+    if not config_path.is_file():
+        raise UserInputError(f"{config_path}: demo config not found (run from a source checkout)")
+    cfg = load_config(config_path)
+    if (cfg.driver.kind == "odrive-can") != (args.protocol == "odrive-can"):
+        raise UserInputError(f"{config_path}: [driver] kind is {cfg.driver.kind!r}, not {args.protocol!r}")
+    cfg = apply_overrides(cfg, None, args.policy)
+    t_wall = time.monotonic()
+    # Telemetry first: if the port is taken, say so before starting anything else.
+    sink = build_sink(cfg, enabled=not args.no_telemetry)
+    try:
+        with tempfile.TemporaryDirectory(prefix="robot-stack-demo-") as tmp:
+            gt_path = Path(tmp) / "ground_truth.jsonl"
+            print(f"demo: starting sim-firmware ({args.protocol}) …", file=sys.stderr)
+            with sim_firmware(args.protocol, gt_path, Path(tmp), ("--seed", str(args.seed))) as fw:
+                cfg = apply_overrides(cfg, fw.link, None)
+                cfg = dataclasses.replace(cfg, telemetry=dataclasses.replace(cfg.telemetry, enabled=False))
+                progress = Progress(cfg.mission.goals[-1])
+                rt = build_runtime(cfg, sink=sink, on_tick=progress)
+                start = start_pose(cfg, rt.grid)
+                tail = GroundTruthTail(gt_path, start)
+                rt.loop.ground_truth = tail.latest
+                planned, planned_ok = rollout(
+                    rt.policy, rt.grid, cfg.mission.start, heading_index(start.yaw_rad), cfg.mission.goals[-1]
+                )
+                print(
+                    f"demo: policy {rt.policy.spec.name} plans {len(planned) - 1} cells; driving on "
+                    f"{fw.link} (telemetry {'off' if args.no_telemetry else DEFAULT_LISTEN})",
+                    file=sys.stderr,
+                )
+                t_start = time.monotonic()
+                try:
+                    result = run_mission(rt, planned)
+                finally:
+                    progress.done()
+                    tail.close()
+                t_end = time.monotonic()
+                time.sleep(0.1)  # let the firmware write the stopped state
+            rows = read_ground_truth(gt_path)
+    finally:
+        sink.close()
+    summary = summarize(cfg, rt, result, planned, planned_ok, rows, start, t_start, t_end, to_map_frame)
+    summary["protocol"] = args.protocol
+    summary["wall_s"] = time.monotonic() - t_wall
+    if args.png:
+        plot(args.png, rt.grid, cfg, planned, progress.path, rows, start, to_map_frame)
+        summary["png"] = args.png
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print_summary(summary)
+    if result.cause == "signal":
+        return 130
+    return 0 if summary["reached_goal"] else 1
+
+
+def summarize(
+    cfg: Any,
+    rt: Any,
+    result: Any,
+    planned: list[Any],
+    planned_ok: bool,
+    rows: list[dict[str, Any]],
+    start: Any,
+    t0: float,
+    t1: float,
+    to_map: Any,
+) -> dict[str, Any]:
+    from robot_stack.app import robot_params_of
+    from robot_stack.demo import driven_objectives, pct
+    from robot_stack.navigation.metrics import score_trajectory
+    from robot_stack.navigation.trajectory import cells_to_trajectory
+
+    params = robot_params_of(cfg)
+    traj = cells_to_trajectory(rt.grid, planned, params, start_heading_rad=start.yaw_rad)
+    plan = score_trajectory(traj, params)
+    driven = driven_objectives(rows, t0, t1, cfg.robot.wheel_radius_m, cfg.robot.wheel_separation_m, params)
+    gx, gy, _ = to_map(start, rows[-1]["x_m"], rows[-1]["y_m"], rows[-1]["yaw_rad"])
+    est = result.estimate
+    ekf_err = math.hypot(est.pose.x_m - gx, est.pose.y_m - gy) if est is not None else math.nan
+    goal = cfg.mission.goals[-1]
+    gcx, gcy = rt.grid.cell_center(goal)
+    return {
+        "reached_goal": str(result.cause) == "goal_reached",
+        "stop_cause": str(result.cause),
+        "reason": result.reason,
+        "policy": rt.policy.spec.name,
+        "map": cfg.mission.map,
+        "start": list(cfg.mission.start),
+        "goal": list(goal),
+        "planned_cells": len(planned) - 1,
+        "planned_reaches_goal": planned_ok,
+        "planned_distance_m": plan.distance_m,
+        "driven_distance_m": driven["distance_m"],
+        "distance_error_pct": pct(driven["distance_m"], plan.distance_m),
+        "planned_time_s": plan.time_s,
+        "driven_time_s": result.duration_s,
+        "time_deviation_pct": pct(result.duration_s, plan.time_s),
+        "planned_energy": plan.energy,
+        "energy": driven["energy"],
+        "ekf_final_error_m": ekf_err,
+        "final_goal_offset_m": math.hypot(gx - gcx, gy - gcy),
+        "loop_ticks": result.ticks,
+        "loop_overruns": result.overruns,
+        "deadline_misses": result.deadline_misses,
+        "decisions": result.decisions,
+        "telemetry_messages": int(rt.sink.stats.published),
+        "telemetry_dropped": int(rt.sink.stats.dropped),
+    }
+
+
+def print_summary(s: dict[str, Any]) -> None:
+    def f(v: Any, unit: str = "", digits: int = 2) -> str:
+        return f"{v:.{digits}f}{unit}" if isinstance(v, float) else str(v)
+
+    print(
+        f"robot-stack demo: {s['policy']} on {s['map']} {tuple(s['start'])} → {tuple(s['goal'])} "
+        f"over {s['protocol']}"
+    )
+    print(f"  reached goal        {s['reached_goal']} ({s['stop_cause']})")
+    print(
+        f"  distance            planned {f(s['planned_distance_m'], ' m')}, "
+        f"driven {f(s['driven_distance_m'], ' m')} "
+        f"(ground truth), error {f(s['distance_error_pct'], ' %')}"
+    )
+    print(
+        f"  time                planned {f(s['planned_time_s'], ' s')}, "
+        f"driven {f(s['driven_time_s'], ' s')}, "
+        f"deviation {f(s['time_deviation_pct'], ' %')}"
+    )
+    print(f"  energy              planned {f(s['planned_energy'])}, driven {f(s['energy'])} (Eq. 9-10, J)")
+    print(
+        f"  EKF final error     {f(s['ekf_final_error_m'], ' m', 3)} "
+        f"(robot to goal centre {f(s['final_goal_offset_m'], ' m', 3)})"
+    )
+    print(
+        f"  loop                {s['loop_ticks']} ticks, {s['loop_overruns']} overruns, "
+        f"{s['decisions']} decisions"
+    )
+    print(f"  telemetry           {s['telemetry_messages']} messages ({s['telemetry_dropped']} dropped)")
+    if "png" in s:
+        print(f"  trajectory plot     {s['png']}")
+
+
+def plot(
+    path: str,
+    grid: Any,
+    cfg: Any,
+    planned: list[Any],
+    ekf: list[tuple[float, float]],
+    rows: list[dict[str, Any]],
+    start: Any,
+    to_map: Any,
+) -> None:
+    from robot_stack.plotting import plot_grid
+
+    gt = [to_map(start, r["x_m"], r["y_m"], r["yaw_rad"])[:2] for r in rows]
+    paths = {
+        "planned (policy on the grid)": [grid.cell_center(c) for c in planned],
+        "EKF estimate": ekf,
+        "ground truth": gt,
+    }
+    plot_grid(
+        None,
+        grid,
+        paths,
+        start=cfg.mission.start,
+        goal=cfg.mission.goals[-1],
+        units="world",
+        title=f"robot-stack demo: {cfg.mission.map}",
+        out_png=path,
+    )
