@@ -68,7 +68,7 @@ def _live(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from robot_stack.telemetry.replay import load_run, plot_run, resolve_run_map, summarize
+    from robot_stack.telemetry.replay import load_run, occupied_visits, plot_run, resolve_run_map, summarize
 
     def warn(message: str) -> None:
         print(message, file=sys.stderr)
@@ -82,6 +82,8 @@ def _replay(args: argparse.Namespace) -> int:
         plot_run(recording, args.png, grid, args.ellipse_every)
         summary["png"] = str(args.png)
         summary["map_drawn"] = grid is not None
+        if grid is not None:
+            summary["occupied_cells_entered"] = occupied_visits(recording, grid)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -89,6 +91,9 @@ def _replay(args: argparse.Namespace) -> int:
         print(f"{args.replay}: robot {summary['robot_id']}, {summary['duration_s']:.1f} s, {counts}")
         if summary["ekf_final_error_m"] is not None:
             print(f"EKF final error vs ground truth: {summary['ekf_final_error_m']:.3f} m")
+        hits = summary.get("occupied_cells_entered", {}).get("ground_truth")
+        if hits:
+            print(f"ground truth entered occupied cells: {', '.join(f'({x}, {y})' for x, y in hits)}")
         if args.png is not None:
             print(f"wrote {args.png}")
     return 0

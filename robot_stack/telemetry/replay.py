@@ -138,6 +138,22 @@ def summarize(run: RecordedRun) -> dict[str, Any]:
     }
 
 
+def occupied_visits(run: RecordedRun, grid: GridMap) -> dict[str, list[list[int]]]:
+    """Occupied (or off-map) cells that the ground truth and the EKF path entered, in order of
+    first visit: a non-empty `ground_truth` list means the robot really hit an obstacle."""
+    out: dict[str, list[list[int]]] = {}
+    for name, series in (("ground_truth", run.truth), ("ekf", run.poses)):
+        seen: list[list[int]] = []
+        for record in series:
+            if not (math.isfinite(record.x_m) and math.isfinite(record.y_m)):
+                continue
+            cell = grid.world_to_cell(record.x_m, record.y_m)
+            if not grid.is_free(cell) and [cell[0], cell[1]] not in seen:
+                seen.append([cell[0], cell[1]])
+        out[name] = seen
+    return out
+
+
 def resolve_run_map(run: RecordedRun, spec: str | None, warn: Callable[[str], None]) -> GridMap | None:
     """The map to draw: `spec` (bad → UserInputError), else the mission's (unavailable → warn)."""
     from robot_stack.navigation.presets import resolve_map

@@ -216,6 +216,22 @@ def test_replay_writes_a_png_and_a_summary(tmp_path, capsys):
     assert summary["events"] == [{"t_s": 2.38, "kind": "goal_reached", "reason": ""}]
 
 
+def test_replay_reports_obstacle_cells_the_robot_entered(tmp_path, capsys):
+    # A 6×6 MovingAI map (top row first) with one obstacle at cell (2, 1), on the recorded path.
+    rows = ["......"] * 6
+    rows[6 - 1 - 1] = "..@..."
+    grid_file = tmp_path / "one.map"
+    grid_file.write_text("type octile\nheight 6\nwidth 6\nmap\n" + "\n".join(rows) + "\n")
+    recording, png = tmp_path / "run.jsonl", tmp_path / "run.png"
+    _recorded_run(recording)
+    args = ["monitor", "--replay", str(recording), "--png", str(png), "--map", str(grid_file)]
+    assert main([*args, "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["occupied_cells_entered"] == {"ground_truth": [[2, 1]], "ekf": [[2, 1]]}
+    assert main(args) == 0
+    assert "ground truth entered occupied cells: (2, 1)" in capsys.readouterr().out
+
+
 def test_replay_without_map_or_truth_still_plots(tmp_path, capsys):
     recording, png = tmp_path / "run.jsonl", tmp_path / "run.png"
     _recorded_run(recording, with_truth=False)
