@@ -50,12 +50,14 @@ class PlannerPolicy:
         self.replanners: list[ReplanningAStar] = []
         self.decision_s: list[float] = []
         self._table: dict[tuple[int, int], int] = {}
+        self._episode = np.zeros(0, dtype=np.int64)
 
     def _grid(self, env: VecGridEnv, i: int) -> GridMap:
         return GridMap(env.occupied[i], env.base_map.cell_size_m)
 
     def on_start(self, env: VecGridEnv) -> None:
         self._table = _delta_to_action(env.actions)
+        self._episode = env.episode_count.copy()  # plans are for these episodes only
         if not env.actions.holonomic:
             raise ValueError("planner baselines need a grid action set")
         for i in range(env.n):
@@ -77,6 +79,8 @@ class PlannerPolicy:
         out = np.zeros(env.n, dtype=np.int64)
         stay = self._table.get((0, 0), 0)
         for i in range(env.n):
+            if env.episode_count[i] != self._episode[i]:
+                continue  # that copy's evaluated episode is over (it was reset to a new one)
             here = _cell(env.xy[i])
             if self.name == "replan-astar":
                 movers = np.zeros(env.occupied.shape[1:], dtype=bool)

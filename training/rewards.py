@@ -69,3 +69,13 @@ def reward(scheme: str, w: RewardWeights, reached: NDArray[np.bool_], collided: 
     else:
         r = r - w.step
     return np.asarray(r, dtype=np.float32)
+
+
+def shaping_term(phi: NDArray[np.float64], phi_next: NDArray[np.float64], terminated: NDArray[np.bool_],
+                 gamma: float) -> NDArray[np.float64]:
+    """Potential-based shaping f = γΦ(s′) − Φ(s) (Ng et al. 1999), with Φ(terminal) = 0.
+
+    Setting Φ = 0 at terminal states keeps the optimal policy of the episodic task unchanged:
+    along any episode the terms telescope to γ^T·0 − Φ(s₀) (for γ = 1), a constant of the start.
+    """
+    return gamma * np.where(terminated, 0.0, phi_next) - phi

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ import torch
 
 from training.dqn import DQNAgent, DQNConfig
 from training.replay import ReplayBuffer
+from training.rewards import shaping_term
 from training.schedules import linear
 from training.vec_env import EnvConfig, VecGridEnv
 
@@ -58,8 +60,13 @@ class TrainResult:
     history: list[dict[str, Any]] = field(default_factory=list)
 
 
-def train(cfg: TrainConfig, out_dir: Path | None = None) -> TrainResult:
-    """Train one agent; writes metrics.jsonl and checkpoint.pt into out_dir if given."""
+def train(cfg: TrainConfig, out_dir: Path | None = None,
+          on_log: Callable[[DQNAgent, int, float], bool] | None = None) -> TrainResult:
+    """Train one agent; writes metrics.jsonl and checkpoint.pt into out_dir if given.
+
+    on_log(agent, env_steps, wall_s) is called at each log interval (benchmarks evaluate there);
+    its own run time is excluded from wall_s and the time budget, and returning True stops.
+    """
     # -- seeding (CleanRL style: everything up front) -------------------------------------
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)
@@ -87,9 +94,11 @@ def train(cfg: TrainConfig, out_dir: Path | None = None) -> TrainResult:
     t0 = last_ckpt = time.perf_counter()
     env_steps = vec_steps = 0
     stats_loss = 0.0
+    paused = 0.0  # time spent in on_log, not counted as training time
+    explore = agent.exploration_value(0)
     try:
         while True:
-            elapsed = time.perf_counter() - t0
+            elapsed = time.perf_counter() - t0 - paused
             if (cfg.steps is not None and env_steps >= cfg.steps) or \
                (cfg.episodes is not None and len(rewards) >= cfg.episodes) or \
                (cfg.time_budget_s is not None and elapsed >= cfg.time_budget_s):
@@ -101,9 +110,7 @@ def train(cfg: TrainConfig, out_dir: Path | None = None) -> TrainResult:
             res = env.step(actions)
             r = res.reward.astype(np.float64) / reward_scale
             if shaping:
-                # f = γΦ(s′) − Φ(s), with Φ(terminal) = 0 so the optimal policy is unchanged.
-                phi_next = np.where(res.terminated, 0.0, res.phi_next)
-                r = r + shaping * (a.gamma * phi_next - phi)
+                r = r + shaping * shaping_term(phi, res.phi_next, res.terminated, a.gamma)
             buffer.add(obs, actions, r.astype(np.float32), res.next_obs, res.terminated, res.truncated)
             obs = res.obs
             env_steps += cfg.n_envs
@@ -123,33 +130,49 @@ def train(cfg: TrainConfig, out_dir: Path | None = None) -> TrainResult:
                     stats_loss = stats.loss
             # -- log --------------------------------------------------------------------------
             if vec_steps % cfg.log_every == 0:
-                recent = success[-200:]
-                rec = {"env_steps": env_steps, "episodes": len(rewards), "wall_s": round(elapsed, 3),
-                       "success_rate": float(np.mean(recent)) if recent else 0.0,
-                       "reward_mean": float(np.mean(rewards[-200:])) if rewards else 0.0,
-                       "explore": explore, "loss": stats_loss, "updates": agent.updates,
-                       "lr": agent.optimizer.param_groups[0]["lr"]}
+                rec = _record(env_steps, rewards, success, elapsed, explore, stats_loss, agent)
                 history.append(rec)
                 if metrics:
                     metrics.write(json.dumps(rec) + "\n")
                     metrics.flush()
                 if bar is not None:
                     bar.set_postfix(success=f"{rec['success_rate']:.2f}", ep=len(rewards), refresh=False)
+                if on_log is not None:
+                    t_hook = time.perf_counter()
+                    stop = on_log(agent, env_steps, elapsed)
+                    paused += time.perf_counter() - t_hook
+                    if stop:
+                        break
             if bar is not None:
                 bar.update(cfg.n_envs)
             if out_dir and time.perf_counter() - last_ckpt > cfg.checkpoint_every_s:
                 save_checkpoint(agent, cfg, out_dir / "checkpoint.pt")
                 last_ckpt = time.perf_counter()
+        # The last record, so even a run shorter than one log interval leaves a line.
+        rec = _record(env_steps, rewards, success, time.perf_counter() - t0 - paused, explore, stats_loss, agent)
+        history.append(rec)
+        if metrics:
+            metrics.write(json.dumps(rec) + "\n")
     finally:
         if bar is not None:
             bar.close()
         if metrics:
             metrics.close()
-    wall = time.perf_counter() - t0
+    wall = time.perf_counter() - t0 - paused
     if out_dir:
         save_checkpoint(agent, cfg, out_dir / "checkpoint.pt")
     return TrainResult(agent, np.asarray(rewards, dtype=np.float32), np.asarray(success, dtype=bool),
                        env_steps, wall, history)
+
+
+def _record(env_steps: int, rewards: list[float], success: list[bool], elapsed: float, explore: float,
+            loss: float, agent: DQNAgent) -> dict[str, Any]:
+    recent = success[-200:]
+    return {"env_steps": env_steps, "episodes": len(rewards), "wall_s": round(elapsed, 3),
+            "success_rate": float(np.mean(recent)) if recent else 0.0,
+            "reward_mean": float(np.mean(rewards[-200:])) if rewards else 0.0,
+            "explore": explore, "loss": loss, "updates": agent.updates,
+            "lr": agent.optimizer.param_groups[0]["lr"]}
 
 
 def _progress_bar(cfg: TrainConfig) -> Any:

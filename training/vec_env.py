@@ -114,6 +114,7 @@ class VecGridEnv:
         self.movers = np.zeros((n_envs, config.moving, 2), dtype=np.int64)
         self.start = np.zeros((n_envs, 2), dtype=np.int64)
         self.map_ids = np.zeros(n_envs, dtype=np.int64)
+        self.episode_count = np.zeros(n_envs, dtype=np.int64)  # resets so far, per copy
 
     @staticmethod
     def action_table(name: str) -> dict[str, Any]:
@@ -153,6 +154,7 @@ class VecGridEnv:
         self.heading[idx] = self.rng.integers(0, 8, size=idx.size) if c.action_set == "grid8" \
             else 2 * self.rng.integers(0, 4, size=idx.size)
         self.steps[idx] = 0
+        self.episode_count[idx] += 1
         if c.moving:
             self._place_movers(idx)
 

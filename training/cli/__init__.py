@@ -24,6 +24,9 @@ def add_env_arguments(parser: argparse.ArgumentParser, with_observation: bool = 
     if with_observation:
         g.add_argument("--action-set", choices=("grid4", "grid5", "grid8", "diffdrive"), default="grid4")
         g.add_argument("--reward", choices=("eq13", "table2", "eq7"), default="table2")
+        g.add_argument("--reward-weight", action="append", default=[], metavar="NAME=VALUE",
+                       help="override one constant of the reward scheme (goal, collision, step, distance, "
+                            "smoothness, energy, time), e.g. --reward-weight smoothness=2")
         g.add_argument("--features", default="occupancy,goal,heading,geodesic",
                        help="observation features, comma separated (occupancy, moving, goal, heading, "
                             "geodesic); 'moving' is added automatically when --moving > 0")
@@ -50,7 +53,9 @@ def env_config_from_args(args: argparse.Namespace, base: dict[str, object] | Non
         observation = ObservationSpec(features=tuple(features), window=args.window)
     map_seed = args.map_seed if args.map_seed is not None else int(base.get("map_seed", 0))  # type: ignore[call-overload]
     max_steps = args.max_steps if args.max_steps is not None else int(base.get("max_steps", 200))  # type: ignore[call-overload]
-    cfg = EnvConfig(map=spec, map_seed=map_seed, mode=mode, moving=moving,
+    weights = _reward_weights(str(base.get("reward", getattr(args, "reward", "table2"))),
+                              getattr(args, "reward_weight", []), base.get("reward_weights"))
+    cfg = EnvConfig(map=spec, weights=weights, map_seed=map_seed, mode=mode, moving=moving,
                     action_set=action_set or getattr(args, "action_set", "grid4"),
                     observation=observation,  # type: ignore[arg-type]
                     reward=str(base.get("reward", getattr(args, "reward", "table2"))), max_steps=max_steps)
@@ -58,6 +63,25 @@ def env_config_from_args(args: argparse.Namespace, base: dict[str, object] | Non
 
     maps.resolve(cfg.map, cfg.map_seed)  # fail early with the map's own message
     return cfg
+
+
+def _reward_weights(scheme: str, items: list[str], base: object):  # type: ignore[no-untyped-def]
+    import dataclasses
+
+    from training.rewards import RewardWeights, weights_for
+
+    weights = RewardWeights(**base) if isinstance(base, dict) else weights_for(scheme)
+    names = {f.name for f in dataclasses.fields(RewardWeights)}
+    changes = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or key not in names:
+            raise UserInputError(f"--reward-weight {item!r}: expected NAME=VALUE with NAME one of {sorted(names)}")
+        try:
+            changes[key] = float(value)
+        except ValueError:
+            raise UserInputError(f"--reward-weight {item!r}: {value!r} is not a number") from None
+    return dataclasses.replace(weights, **changes)
 
 
 def writable_dir(path: str) -> Path:

@@ -1,0 +1,243 @@
+"""A* time per query against networkx and the `pathfinding` package, on the same queries.
+
+    .venv/bin/python bench/planners.py            # 1,000 random 30x30/100-obstacle maps + a 512x512 map
+    .venv/bin/python bench/planners.py --quick    # 100 maps + a 256x256 map, for a smoke run
+
+Every peer searches the same graph: 8-connected, diagonal √2, no corner cutting (a diagonal
+step needs both orthogonal neighbours free), octile heuristic:
+- robot_stack `astar()`: one query from scratch (the timed call includes padding the map).
+- robot_stack `GridGraph`: neighbour lists built once per map (untimed, like the networkx
+  graph), then `GridGraph.astar` per query. Same answers as `astar()`.
+- robot_stack `JumpPointGraph`: jump point search (A* over jump points, same optimal cost)
+  with per-map jump tables built once (untimed), then `JumpPointGraph.plan` per query.
+- networkx: `nx.astar_path` on a `Graph` built once per map (graph construction not timed),
+  heuristic = octile distance; cost = `nx.path_weight`.
+- pathfinding: `AStarFinder(diagonal_movement=only_when_no_obstacle)` (octile by default) on a
+  `Grid` built once per map (its per-query cleanup runs inside `find_path` and is timed).
+The three costs must agree on every query to 1e-6 cells, or the script exits 1 and says where.
+Garbage collection is disabled inside each timed call (as `timeit` does) for all peers alike.
+Targets (issue 2): ≥5x faster than networkx at identical costs; sub-millisecond on 30x30.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import json
+import math
+import platform
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib.metadata import version
+
+import numpy as np
+
+from robot_stack.navigation.grid import Cell, GridMap
+from robot_stack.navigation.planners import astar
+from robot_stack.navigation.planners.astar import GridGraph
+from robot_stack.navigation.planners.jps import JumpPointGraph
+from robot_stack.navigation.presets import random_map
+
+SQRT2 = math.sqrt(2.0)
+TOL = 1e-6
+
+
+@dataclass
+class Timings:
+    us: list[float] = field(default_factory=list)
+
+    def add(self, seconds: float) -> None:
+        self.us.append(seconds * 1e6)
+
+    def median(self) -> float:
+        return float(np.median(self.us))
+
+    def p99(self) -> float:
+        return float(np.percentile(self.us, 99))
+
+
+def timed(fn: Callable[[], object]) -> tuple[object, float]:
+    gc.disable()
+    try:
+        t0 = time.perf_counter()
+        out = fn()
+        return out, time.perf_counter() - t0
+    finally:
+        gc.enable()
+
+
+def octile(a: Cell, b: Cell) -> float:
+    dx, dy = abs(a[0] - b[0]), abs(a[1] - b[1])
+    return max(dx, dy) + (SQRT2 - 1.0) * min(dx, dy)
+
+
+def nx_graph(grid: GridMap):  # type: ignore[no-untyped-def]
+    import networkx as nx
+
+    free = ~grid.occupied
+    h, w = free.shape
+    g = nx.Graph()
+    ys, xs = np.nonzero(free)
+    g.add_nodes_from(zip(xs.tolist(), ys.tolist(), strict=True))
+    edges = []
+    for (dx, dy), cost in (((1, 0), 1.0), ((0, 1), 1.0), ((1, 1), SQRT2), ((-1, 1), SQRT2)):
+        # a step from (x, y) to (x+dx, y+dy): target free, and for diagonals both side cells free
+        src = np.zeros_like(free)
+        x0, x1 = max(0, -dx), w - max(0, dx)
+        src[: h - dy, x0:x1] = free[: h - dy, x0:x1] & free[dy:, x0 + dx:x1 + dx]
+        if dx and dy:
+            src[: h - dy, x0:x1] &= free[: h - dy, x0 + dx:x1 + dx] & free[dy:, x0:x1]
+        for y, x in zip(*np.nonzero(src), strict=True):
+            edges.append(((int(x), int(y)), (int(x) + dx, int(y) + dy), cost))
+    g.add_weighted_edges_from(edges)
+    return g
+
+
+def nx_query(g, start: Cell, goal: Cell) -> float:  # type: ignore[no-untyped-def]
+    import networkx as nx
+
+    try:
+        path = nx.astar_path(g, start, goal, heuristic=octile, weight="weight")
+    except nx.NetworkXNoPath:
+        return math.inf
+    return float(nx.path_weight(g, path, "weight"))
+
+
+def pf_grid(grid: GridMap):  # type: ignore[no-untyped-def]
+    from pathfinding.core.grid import Grid
+
+    # matrix[y][x], 1 = walkable; y here is our bottom-origin row (any consistent frame works).
+    return Grid(matrix=(~grid.occupied).astype(int).tolist())
+
+
+def pf_query(pg, start: Cell, goal: Cell) -> float:  # type: ignore[no-untyped-def]
+    from pathfinding.core.diagonal_movement import DiagonalMovement
+    from pathfinding.finder.a_star import AStarFinder
+
+    finder = AStarFinder(diagonal_movement=DiagonalMovement.only_when_no_obstacle)
+    path, _ = finder.find_path(pg.node(*start), pg.node(*goal), pg)
+    if not path:
+        return math.inf
+    cells = [(n.x, n.y) for n in path]
+    return sum(SQRT2 if (a[0] != b[0] and a[1] != b[1]) else 1.0 for a, b in zip(cells, cells[1:], strict=False))
+
+
+PEERS = ("astar()", "GridGraph", "JumpPointGraph", "networkx", "pathfinding")
+OURS = PEERS[:3]
+
+
+def bench_set(name: str, queries: list[tuple[GridMap, Cell, Cell]], use_pf: bool) -> dict[str, object]:
+    times = {p: Timings() for p in PEERS}
+    mismatches: list[str] = []
+    last_map: GridMap | None = None
+    gg = jg = g = pg = None
+    for i, (grid, s, t) in enumerate(queries):
+        if grid is not last_map:  # per-map structures are built once per map, untimed
+            gg, jg, g = GridGraph(grid, 8), JumpPointGraph(grid), nx_graph(grid)
+            pg = pf_grid(grid) if use_pf else None
+            last_map = grid
+        res, dt = timed(lambda grid=grid, s=s, t=t: astar(grid, s, t, 8))
+        times["astar()"].add(dt)
+        ref = float(res.cost)  # type: ignore[attr-defined]
+        costs: dict[str, float] = {}
+        res2, dt = timed(lambda s=s, t=t: gg.astar(s, t))  # type: ignore[union-attr]
+        times["GridGraph"].add(dt)
+        costs["GridGraph"] = float(res2.cost)  # type: ignore[attr-defined]
+        res3, dt = timed(lambda s=s, t=t: jg.plan(s, t))  # type: ignore[union-attr]
+        times["JumpPointGraph"].add(dt)
+        costs["JumpPointGraph"] = float(res3.cost)  # type: ignore[attr-defined]
+        cost_nx, dt = timed(lambda s=s, t=t: nx_query(g, s, t))
+        times["networkx"].add(dt)
+        costs["networkx"] = float(cost_nx)  # type: ignore[arg-type]
+        if use_pf:
+            cost_pf, dt = timed(lambda s=s, t=t: pf_query(pg, s, t))
+            times["pathfinding"].add(dt)
+            costs["pathfinding"] = float(cost_pf)  # type: ignore[arg-type]
+        for peer, c in costs.items():
+            same = (math.isinf(ref) and math.isinf(c)) or abs(c - ref) <= TOL
+            if not same:
+                mismatches.append(f"{name} query {i} {s}->{t}: {peer} cost {c} != astar() {ref}")
+    row: dict[str, object] = {"set": name, "queries": len(queries), "mismatches": mismatches}
+    for peer in PEERS:
+        if times[peer].us:
+            row[f"{peer}_median_us"] = times[peer].median()
+            row[f"{peer}_p99_us"] = times[peer].p99()
+    for ours in OURS:
+        for peer in PEERS[len(OURS):]:
+            if times[peer].us:
+                row[f"{ours}_vs_{peer}"] = times[peer].median() / times[ours].median()
+    return row
+
+
+def small_queries(n: int, seed: int) -> list[tuple[GridMap, Cell, Cell]]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        s, t = (tuple(int(v) for v in rng.integers(0, 30, 2)) for _ in range(2))
+        while t == s:
+            t = tuple(int(v) for v in rng.integers(0, 30, 2))
+        grid = random_map(30, 30, obstacles=100, seed=seed * 100_003 + i, start=s, goal=t)  # type: ignore[arg-type]
+        out.append((grid, s, t))
+    return out  # type: ignore[return-value]
+
+
+def large_queries(size: int, n: int, seed: int) -> list[tuple[GridMap, Cell, Cell]]:
+    rng = np.random.default_rng(seed + 1)
+    grid = random_map(size, size, density=0.2, seed=seed, start=(0, 0), goal=(size - 1, size - 1))
+    free = np.argwhere(~grid.occupied)
+    queries: list[tuple[GridMap, Cell, Cell]] = [(grid, (0, 0), (size - 1, size - 1))]
+    while len(queries) < n:
+        (sy, sx), (gy, gx) = free[rng.integers(0, len(free), 2)]
+        queries.append((grid, (int(sx), int(sy)), (int(gx), int(gy))))
+    return queries
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--maps", type=int, default=1000, help="random 30x30/100-obstacle maps (one query each)")
+    ap.add_argument("--large-size", type=int, default=512, help="side of the large map (density 0.2)")
+    ap.add_argument("--large-queries", type=int, default=5, help="queries on the large map")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--quick", action="store_true", help="100 maps and a 256x256 map with 3 queries")
+    ap.add_argument("--no-pathfinding", action="store_true", help="skip the pathfinding package (slow on 512)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    args = ap.parse_args()
+    if args.quick:
+        args.maps, args.large_size, args.large_queries = 100, 256, 3
+    use_pf = not args.no_pathfinding
+    rows = [bench_set("30x30/100", small_queries(args.maps, args.seed), use_pf),
+            bench_set(f"{args.large_size}x{args.large_size}/20%", large_queries(args.large_size,
+                                                                                 args.large_queries, args.seed),
+                      use_pf)]
+    env = {"python": platform.python_version(), "numpy": version("numpy"), "networkx": version("networkx"),
+           "pathfinding": version("pathfinding"), "machine": platform.processor() or platform.machine()}
+    failed = [m for r in rows for m in r["mismatches"]]  # type: ignore[attr-defined]
+    if args.json:
+        print(json.dumps({"env": env, "results": rows}))
+    else:
+        print("A* per query, 8-connected, octile, no corner cutting; "
+              + ", ".join(f"{k} {v}" for k, v in env.items()))
+        head = (f"{'map set':<16}{'queries':>8}  {'implementation':<14}{'median µs':>12}{'p99 µs':>12}"
+                f"{'networkx/this':>15}{'pathfinding/this':>18}")
+        print(head)
+        print("-" * len(head))
+        for r in rows:
+            for j, peer in enumerate(p for p in PEERS if f"{p}_median_us" in r):
+                label = (str(r["set"]), str(r["queries"])) if j == 0 else ("", "")
+                ratios = [r.get(f"{peer}_vs_{other}") for other in ("networkx", "pathfinding")]
+                cells = "".join(f"{'' if x is None else f'{x:.1f}x':>{wd}}" for x, wd in zip(ratios, (15, 18),
+                                                                                            strict=True))
+                print(f"{label[0]:<16}{label[1]:>8}  {peer:<14}{r[f'{peer}_median_us']:>12.1f}"
+                      f"{r[f'{peer}_p99_us']:>12.1f}{cells}")
+        print("costs: " + ("all peers agree on every query" if not failed else f"{len(failed)} MISMATCHES"))
+    if failed:
+        for m in failed[:20]:
+            print("MISMATCH:", m, file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,92 @@
+"""The batched environment and its gymnasium wrapper."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import training.env  # noqa: F401  (registers the ids)
+from training import maps
+from training.vec_env import EnvConfig, VecGridEnv
+
+
+def test_gymnasium_env_passes_the_checker_and_registered_ids_make() -> None:
+    env = gym.make("RobotStack/GridNav-Env1-v0")
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == env.observation_space.shape
+    env.close()
+    moving = gym.make("RobotStack/GridNav-Env2-Moving-v0")
+    assert moving.action_space.n == 5
+    moving.close()
+
+
+def test_vec_env_is_deterministic_for_a_seed() -> None:
+    cfg = EnvConfig(moving=4, observation=training.env.MOVING_FEATURES, action_set="grid5")
+    runs = []
+    for _ in range(2):
+        env = VecGridEnv(cfg, 8, seed=5)
+        rng = np.random.default_rng(1)
+        obs = [env.reset()]
+        for _ in range(50):
+            obs.append(env.step(rng.integers(0, 5, size=8)).obs)
+        runs.append(np.stack(obs))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_held_out_pairs_are_never_drawn_in_training() -> None:
+    train = VecGridEnv(EnvConfig(), 256, seed=0, split="train")
+    held = VecGridEnv(EnvConfig(), 256, seed=0, split="eval")
+    train.reset()
+    held.reset()
+    w, h = train.width, train.height
+    assert not maps.pair_held_out(train.start, train.goal, w, h).any()
+    assert maps.pair_held_out(held.start, held.goal, w, h).all()
+
+
+def test_collision_ends_the_episode_and_goal_pays_the_table2_reward() -> None:
+    env = VecGridEnv(EnvConfig(), 1, seed=0)
+    env.reset()
+    # Put the robot next to the goal and step onto it; then against the map edge.
+    env.xy[:] = env.goal - np.array([1, 0]) if env.goal[0, 0] > 0 else env.goal + np.array([1, 0])
+    if env.occupied[0, env.xy[0, 1], env.xy[0, 0]]:
+        pytest.skip("neighbour of the sampled goal is blocked")
+    right = 3 if env.goal[0, 0] > env.xy[0, 0] else 2
+    res = env.step(np.array([right]))
+    assert res.reached[0] and res.terminated[0] and res.reward[0] == pytest.approx(100 - 1)
+    env.xy[:] = [[0, 0]]
+    env.heading[:] = 0
+    res = env.step(np.array([2]))  # left from x = 0: off the map
+    assert res.collided[0] and res.terminated[0] and res.reward[0] == pytest.approx(-50 - 1)
+    assert res.xy_after[0].tolist() == [0, 0]
+
+
+def test_shaping_potential_is_minus_scaled_geodesic_and_zero_at_goal() -> None:
+    env = VecGridEnv(EnvConfig(), 4, seed=2)
+    env.reset()
+    d = env.geo[np.arange(4), env.xy[:, 1], env.xy[:, 0]]
+    np.testing.assert_allclose(env.potential(), -d / 20.0)
+    env.xy[:] = env.goal
+    np.testing.assert_allclose(env.potential(), 0.0)
+
+
+def test_shaping_terms_telescope_along_an_episode() -> None:
+    from training.rewards import shaping_term
+
+    env = VecGridEnv(EnvConfig(), 1, seed=4)
+    env.reset()
+    phi0 = env.potential()[0]
+    total = 0.0
+    for _ in range(200):
+        phi = env.potential()
+        # Walk downhill on the geodesic field (the optimal policy), so the episode reaches the goal.
+        # Hints start after the 7×7 window (49), goal (2) and heading (2); grid4 = up, down, left, right.
+        best = int(np.argmax(env.observe()[0, 53 + np.array([2, 6, 4, 0])]))
+        res = env.step(np.array([best]))
+        total += float(shaping_term(phi, res.phi_next, res.terminated, 1.0)[0])
+        if res.terminated[0] or res.truncated[0]:
+            break
+    assert res.reached[0]
+    assert total == pytest.approx(-phi0)  # γ = 1: Σf = Φ(terminal) − Φ(s0) = 0 − Φ(s0)

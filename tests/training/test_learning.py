@@ -1,0 +1,47 @@
+"""Behaviour: the agent really learns. Greedy success on held-out pairs after a short training run."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from robot_stack.navigation.observation import ObservationSpec
+from training.presets import get_preset
+from training.trainer import TrainConfig, train
+from training.vec_env import EnvConfig, VecGridEnv
+
+
+def _greedy_success(agent, env_cfg: EnvConfig, episodes: int = 200) -> float:  # type: ignore[no-untyped-def]
+    env = VecGridEnv(env_cfg, episodes, seed=99, split="eval")
+    obs = env.reset()
+    done = np.zeros(episodes, bool)
+    success = np.zeros(episodes, bool)
+    for _ in range(env_cfg.max_steps):
+        res = env.step(np.argmax(agent.q_values(obs), axis=1))
+        success |= ~done & res.reached
+        done |= res.terminated | res.truncated
+        obs = res.obs
+        if done.all():
+            break
+    return float(success.mean())
+
+
+def test_dqn_learns_a_tiny_map_from_local_features_only() -> None:
+    # No geodesic hints: the network must learn the map from the window and the goal vector.
+    env = EnvConfig(map="random:6x6:4", mode="known", max_steps=40,
+                    observation=ObservationSpec(features=("occupancy", "goal"), window=5))
+    untrained = train(TrainConfig(algo="dqn", agent=get_preset("dqn"), env=env, steps=64, progress=False))
+    cfg = TrainConfig(algo="dqn", agent=get_preset("dqn", eps_decay=0.01, target_every=100, gradient_steps=2),
+                      env=env,
+                      seed=0, n_envs=32, steps=60_000, progress=False)
+    trained = train(cfg)
+    before, after = _greedy_success(untrained.agent, env), _greedy_success(trained.agent, env)
+    assert after >= 0.9, (before, after)
+    assert after > before + 0.3
+
+
+@pytest.mark.slow
+def test_idqn_reaches_the_paper_env1_target() -> None:
+    env = EnvConfig(map="paper-env1")
+    res = train(TrainConfig(algo="idqn", agent=get_preset("idqn"), env=env, steps=300_000, progress=False))
+    assert _greedy_success(res.agent, env, 1000) >= 0.99
