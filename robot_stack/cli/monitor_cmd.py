@@ -26,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     live.add_argument("--robot", metavar="ID", help="only this robot id (default: every robot, robot/*/**)")
     live.add_argument("--record", type=Path, metavar="FILE",
                       help="record every message as JSON lines (flushed every 0.25 s)")
+    live.add_argument("--overwrite", action="store_true", help="replace an existing --record file")
     live.add_argument("--duration-s", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     live.add_argument("--allow-non-loopback", action="store_true",
                       help="allow a non-loopback endpoint (a robot on a LAN; read docs/telemetry.md first)")
@@ -46,8 +47,9 @@ def run(args: argparse.Namespace) -> int:
             if value is not None:
                 raise UserInputError(f"monitor: {flag} needs --replay FILE")
         return _live(args)
-    if args.record is not None or args.duration_s is not None:
-        raise UserInputError("monitor: --record and --duration-s are for live monitoring, not --replay")
+    if args.record is not None or args.duration_s is not None or args.overwrite:
+        raise UserInputError("monitor: --record, --overwrite and --duration-s are for live monitoring, "
+                             "not --replay")
     return _replay(args)
 
 
@@ -63,6 +65,7 @@ def _live(args: argparse.Namespace) -> int:
         duration_s=args.duration_s,
         json_output=args.json,
         allow_non_loopback=args.allow_non_loopback,
+        overwrite=args.overwrite,
     )
     return run_monitor(options)
 

@@ -44,6 +44,7 @@ class MonitorOptions:
     duration_s: float | None = None
     json_output: bool = False
     allow_non_loopback: bool = False
+    overwrite: bool = False
     tty_refresh_s: float = 0.5
     line_period_s: float = 1.0
 
@@ -63,7 +64,9 @@ def run_monitor(options: MonitorOptions, out: TextIO | None = None, err: TextIO 
     key = subscription_key(options.robot_id)
     config = make_zenoh_config("client", connect=[options.connect],
                                allow_non_loopback=options.allow_non_loopback, source="monitor --connect")
-    writer = RecordingWriter(options.record, source=options.connect, key=key) if options.record else None
+    writer = None
+    if options.record is not None:
+        writer = RecordingWriter(options.record, source=options.connect, key=key, overwrite=options.overwrite)
     try:
         try:
             session = zenoh.open(config)

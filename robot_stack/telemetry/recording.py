@@ -10,6 +10,7 @@ last line (with a warning) instead of rejecting the whole file.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -39,14 +40,22 @@ class RecordedMessage:
 class RecordingWriter:
     """Appends messages to a JSON-lines file; `flush_period_s` bounds what a crash can lose.
 
-    Opening raises `UserInputError` when the file cannot be created. Not thread-safe: the
-    monitor writes from its main thread only.
+    Opening raises `UserInputError` when the file cannot be created, or already exists and
+    `overwrite` is False (an earlier recording is never clobbered by accident); a failed write
+    (disk full) raises `UserInputError` too. Not thread-safe: the monitor writes from its main
+    thread only.
     """
 
-    def __init__(self, path: Path, *, source: str, key: str, flush_period_s: float = 0.25) -> None:
+    def __init__(
+        self, path: Path, *, source: str, key: str, flush_period_s: float = 0.25, overwrite: bool = False
+    ) -> None:
         self.path = path
         try:
-            self._file: TextIO = path.open("w", encoding="utf-8")
+            self._file: TextIO = path.open("w" if overwrite else "x", encoding="utf-8")
+        except FileExistsError:
+            raise UserInputError(
+                f"{path}: already exists; record to a new file (or pass --overwrite)"
+            ) from None
         except OSError as exc:
             raise UserInputError(f"{path}: cannot write the recording ({exc.strerror})") from None
         self._flush_period_s = flush_period_s
@@ -54,8 +63,12 @@ class RecordingWriter:
         self.lines = 0
         header = {"format": FORMAT, "version": FORMAT_VERSION, "started_unix_s": time.time(),
                   "source": source, "key": key}
-        self._file.write(json.dumps(header) + "\n")
-        self._file.flush()
+        try:
+            self._file.write(json.dumps(header) + "\n")
+            self._file.flush()
+        except OSError as exc:
+            _close_quietly(self._file)
+            raise UserInputError(f"{path}: writing the recording failed ({exc.strerror})") from None
 
     def write(self, key: str, rx_s: float, payload: bytes) -> None:
         """Record one message as received (kept verbatim when it is one-line JSON)."""
@@ -68,21 +81,33 @@ class RecordingWriter:
             if "\n" in text or "\r" in text:
                 text = json.dumps(parsed)
             line = f'{{"key":{json.dumps(key)},"rx_s":{rx_s!r},"payload":{text}}}'
-        self._file.write(line + "\n")
+        try:
+            self._file.write(line + "\n")
+        except OSError as exc:
+            raise UserInputError(f"{self.path}: writing the recording failed ({exc.strerror})") from None
         self.lines += 1
         self.maybe_flush()
 
     def maybe_flush(self) -> None:
         now = time.monotonic()
         if now - self._last_flush >= self._flush_period_s:
-            self._file.flush()
+            try:
+                self._file.flush()
+            except OSError as exc:
+                raise UserInputError(f"{self.path}: writing the recording failed ({exc.strerror})") from None
             self._last_flush = now
 
     def close(self) -> None:
-        """Flush and close; idempotent."""
+        """Flush and close; idempotent; a failing flush (disk full) still closes the file."""
         if not self._file.closed:
-            self._file.flush()
-            self._file.close()
+            _close_quietly(self._file)
+
+
+def _close_quietly(file: TextIO) -> None:
+    # close() flushes first; a failed flush (disk full) was already reported by write(), and
+    # the descriptor is closed even when that flush raises. What reached the disk stays readable.
+    with contextlib.suppress(OSError):
+        file.close()
 
 
 def read_recording(path: Path, warn: Callable[[str], None] | None = None) -> list[RecordedMessage]:

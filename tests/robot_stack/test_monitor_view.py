@@ -187,3 +187,21 @@ def test_a_silent_robot_is_flagged_stale():
     assert "STALE" not in view.render_block(1.0, now_s=10.5)
     assert "[r1] STALE: nothing for 2.5 s" in view.render_block(3.0, now_s=12.5)
     assert "[r1] STALE: nothing for 2.5 s" in view.render_line(3.0, now_s=12.5)
+
+
+def test_an_existing_recording_is_never_clobbered(tmp_path):
+    path = tmp_path / "run.jsonl"
+    _write(path, 2)
+    with pytest.raises(UserInputError, match="already exists; record to a new file"):
+        RecordingWriter(path, source="s", key="k")
+    assert len(read_recording(path)) == 2
+    RecordingWriter(path, source="s", key="k", overwrite=True).close()
+    assert read_recording(path) == []
+
+
+def test_a_full_disk_is_one_clear_error():
+    full = Path("/dev/full")  # every write fails with ENOSPC, like a full disk
+    if not full.exists():
+        pytest.skip("/dev/full is not available")
+    with pytest.raises(UserInputError, match=r"^/dev/full: writing the recording failed"):
+        RecordingWriter(full, source="s", key="k", overwrite=True)

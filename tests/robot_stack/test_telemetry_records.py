@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -122,3 +124,12 @@ def test_docs_describe_every_topic_and_field(cls):
     assert f"robot/<id>/{cls.TOPIC}" in text
     for f in dataclasses.fields(cls):
         assert f"`{f.name}`" in text, f"docs/telemetry.md does not describe {cls.TOPIC}.{f.name}"
+
+
+def test_importing_telemetry_loads_neither_zenoh_nor_matplotlib():
+    code = ("import sys, robot_stack.telemetry, robot_stack.telemetry.zenoh_sink, "
+            "robot_stack.telemetry.replay, robot_stack.telemetry.monitor; "
+            "print(sorted(m for m in ('zenoh', 'matplotlib', 'torch') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          timeout=60)
+    assert done.stdout.strip() == "[]"
