@@ -8,8 +8,6 @@ step needs both orthogonal neighbours free), octile heuristic:
 - robot_stack `astar()`: one query from scratch (the timed call includes padding the map).
 - robot_stack `GridGraph`: neighbour lists built once per map (untimed, like the networkx
   graph), then `GridGraph.astar` per query. Same answers as `astar()`.
-- robot_stack `JumpPointGraph`: jump point search (A* over jump points, same optimal cost)
-  with per-map jump tables built once (untimed), then `JumpPointGraph.plan` per query.
 - networkx: `nx.astar_path` on a `Graph` built once per map (graph construction not timed),
   heuristic = octile distance; cost = `nx.path_weight`.
 - pathfinding: `AStarFinder(diagonal_movement=only_when_no_obstacle)` (octile by default) on a
@@ -23,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import itertools
 import json
 import math
 import platform
@@ -37,7 +36,6 @@ import numpy as np
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners import astar
 from robot_stack.navigation.planners.astar import GridGraph
-from robot_stack.navigation.planners.jps import JumpPointGraph
 from robot_stack.navigation.presets import random_map
 
 SQRT2 = math.sqrt(2.0)
@@ -121,38 +119,35 @@ def pf_query(pg, start: Cell, goal: Cell) -> float:  # type: ignore[no-untyped-d
     if not path:
         return math.inf
     cells = [(n.x, n.y) for n in path]
-    return sum(SQRT2 if (a[0] != b[0] and a[1] != b[1]) else 1.0 for a, b in zip(cells, cells[1:], strict=False))
+    return sum(SQRT2 if (a[0] != b[0] and a[1] != b[1]) else 1.0 for a, b in itertools.pairwise(cells))
 
 
-PEERS = ("astar()", "GridGraph", "JumpPointGraph", "networkx", "pathfinding")
-OURS = PEERS[:3]
+PEERS = ("astar()", "GridGraph", "networkx", "pathfinding")
+OURS = PEERS[:2]
 
 
 def bench_set(name: str, queries: list[tuple[GridMap, Cell, Cell]], use_pf: bool) -> dict[str, object]:
     times = {p: Timings() for p in PEERS}
     mismatches: list[str] = []
     last_map: GridMap | None = None
-    gg = jg = g = pg = None
+    gg = g = pg = None
     for i, (grid, s, t) in enumerate(queries):
         if grid is not last_map:  # per-map structures are built once per map, untimed
-            gg, jg, g = GridGraph(grid, 8), JumpPointGraph(grid), nx_graph(grid)
+            gg, g = GridGraph(grid, 8), nx_graph(grid)
             pg = pf_grid(grid) if use_pf else None
             last_map = grid
         res, dt = timed(lambda grid=grid, s=s, t=t: astar(grid, s, t, 8))
         times["astar()"].add(dt)
         ref = float(res.cost)  # type: ignore[attr-defined]
         costs: dict[str, float] = {}
-        res2, dt = timed(lambda s=s, t=t: gg.astar(s, t))  # type: ignore[union-attr]
+        res2, dt = timed(lambda s=s, t=t, gg=gg: gg.astar(s, t))  # type: ignore[misc]
         times["GridGraph"].add(dt)
         costs["GridGraph"] = float(res2.cost)  # type: ignore[attr-defined]
-        res3, dt = timed(lambda s=s, t=t: jg.plan(s, t))  # type: ignore[union-attr]
-        times["JumpPointGraph"].add(dt)
-        costs["JumpPointGraph"] = float(res3.cost)  # type: ignore[attr-defined]
-        cost_nx, dt = timed(lambda s=s, t=t: nx_query(g, s, t))
+        cost_nx, dt = timed(lambda s=s, t=t, g=g: nx_query(g, s, t))
         times["networkx"].add(dt)
         costs["networkx"] = float(cost_nx)  # type: ignore[arg-type]
         if use_pf:
-            cost_pf, dt = timed(lambda s=s, t=t: pf_query(pg, s, t))
+            cost_pf, dt = timed(lambda s=s, t=t, pg=pg: pf_query(pg, s, t))
             times["pathfinding"].add(dt)
             costs["pathfinding"] = float(cost_pf)  # type: ignore[arg-type]
         for peer, c in costs.items():
@@ -201,16 +196,16 @@ def main() -> int:
     ap.add_argument("--large-queries", type=int, default=5, help="queries on the large map")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="100 maps and a 256x256 map with 3 queries")
-    ap.add_argument("--no-pathfinding", action="store_true", help="skip the pathfinding package (slow on 512)")
+    ap.add_argument("--no-pathfinding", action="store_true",
+                    help="skip the pathfinding package (slow on 512)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     args = ap.parse_args()
     if args.quick:
         args.maps, args.large_size, args.large_queries = 100, 256, 3
     use_pf = not args.no_pathfinding
+    big = large_queries(args.large_size, args.large_queries, args.seed)
     rows = [bench_set("30x30/100", small_queries(args.maps, args.seed), use_pf),
-            bench_set(f"{args.large_size}x{args.large_size}/20%", large_queries(args.large_size,
-                                                                                 args.large_queries, args.seed),
-                      use_pf)]
+            bench_set(f"{args.large_size}x{args.large_size}/20%", big, use_pf)]
     env = {"python": platform.python_version(), "numpy": version("numpy"), "networkx": version("networkx"),
            "pathfinding": version("pathfinding"), "machine": platform.processor() or platform.machine()}
     failed = [m for r in rows for m in r["mismatches"]]  # type: ignore[attr-defined]

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 
 from robot_stack.errors import UserInputError
 from robot_stack.navigation.grid import Cell, GridMap
-from robot_stack.navigation.planners import astar, dijkstra, geodesic_distance
+from robot_stack.navigation.planners import GridGraph, astar, dijkstra, geodesic_distance
 
 from .strategies import grid_with_endpoints
 
@@ -50,6 +50,7 @@ def test_astar_cost_equals_dijkstra_and_paths_are_valid(case: tuple[GridMap, Cel
     for conn in (4, 8):
         a, d = astar(grid, start, goal, conn), dijkstra(grid, start, goal, conn)
         assert a.found == d.found
+        assert GridGraph(grid, conn).astar(start, goal) == a  # the prebuilt form answers identically
         if a.found:
             assert a.cost == pytest.approx(d.cost, abs=1e-9)
             assert assert_valid_path(grid, a.path, start, goal, conn) == pytest.approx(a.cost, abs=1e-9)
@@ -129,6 +130,14 @@ def test_bad_endpoints_raise_user_input_error(start: Cell, goal: Cell, message: 
     grid = parse(["...", ".#.", "..."])
     with pytest.raises(UserInputError, match=message.replace("(", r"\(").replace(")", r"\)")):
         astar(grid, start, goal)
+
+
+def test_grid_graph_rejects_bad_endpoints_like_astar() -> None:
+    graph = GridGraph(parse(["...", ".#.", "..."]), 8)
+    with pytest.raises(UserInputError, match=r"goal \(1, 1\) is on an obstacle"):
+        graph.astar((0, 0), (1, 1))
+    with pytest.raises(UserInputError, match=r"start \(3, 0\) is outside"):
+        graph.astar((3, 0), (0, 0))
 
 
 def test_bad_connectivity_raises() -> None:

@@ -3,8 +3,17 @@
 8-connected steps cost √2 on the diagonal and never cut a corner: a diagonal step needs both
 orthogonal neighbours free (the MovingAI benchmark convention). The heuristic is octile
 (8-connected) or Manhattan (4-connected): admissible and consistent, so the first time the goal
-leaves the open list its cost is optimal. Ties are broken deterministically: lower f, then lower
-h (deeper along the way to the goal), then lower flat index; the same inputs give the same path.
+leaves the open list its cost is optimal.
+
+Ties are broken deterministically (same inputs, same path): nodes whose f equals the current
+minimum f (to 1e-9; distinct path costs a + b√2 differ by far more on any grid this code can
+hold) go on a LIFO stack and are expanded before the heap is touched, i.e. depth first along
+the goal direction, in the fixed neighbour order E, N, W, S, NE, NW, SW, SE; heap ties fall to
+the lower flat index. This "equal-f stack" also saves most heap operations on open maps.
+
+Two entry points: `astar(grid, ...)` for one query (no per-map set-up beyond padding), and
+`GridGraph(grid)` which precomputes each cell's neighbour list once, for many queries on one
+map (evaluation, benchmarks): the same answers, faster per query.
 """
 
 from __future__ import annotations
@@ -16,9 +25,11 @@ from numpy.typing import NDArray
 
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners.layout import PaddedGrid
-from robot_stack.navigation.planners.result import PlanResult, check_connectivity, check_endpoint
+from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_connectivity, check_endpoint
 
 INF = float("inf")
+_R = SQRT2 - 1.0   # octile: max(dx, dy) + (√2 − 1)·min(dx, dy)
+_TIE = 1e-9        # f values closer than this are equal (see module docstring)
 
 
 def astar(grid: GridMap, start: Cell, goal: Cell, connectivity: int = 8,
@@ -47,17 +58,30 @@ def _search(grid: GridMap, start: Cell, goal: Cell, connectivity: int,
     s, t = pg.index(start), pg.index(goal)
     if not (pg.free[s] and pg.free[t]):  # blocked only by extra_blocked (a mover)
         return PlanResult(found=False)
-    free = pg.free
-    h = pg.octile_to(goal, connectivity) if heuristic else [0.0] * pg.size
-    moves = [(m.offset, m.cost, m.side_a, m.side_b) for m in pg.moves(connectivity)]
-    g = [INF] * pg.size
-    parent = [-1] * pg.size
-    closed = bytearray(pg.size)
+    free, stride = pg.free, pg.stride
+    # (offset, cost, side_a, side_b, dx, dy); side offsets are 0 for axis steps
+    moves = [(m.offset, m.cost, m.side_a, m.side_b, d[0], d[1])
+             for m, d in zip(pg.moves(connectivity), _DELTAS, strict=False)]
+    gx, gy = goal[0] + 1, goal[1] + 1
+    # max(dx, dy) + r·min(dx, dy) is octile with r = √2 − 1 and Manhattan with r = 1.
+    octile, hw, r = connectivity == 8, (1.0 if heuristic else 0.0), (_R if connectivity == 8 else 1.0)
+    n = pg.size
+    g = [INF] * n
+    parent = [-1] * n
+    closed = bytearray(n)
     g[s] = 0.0
-    heap: list[tuple[float, float, int]] = [(h[s], h[s], s)]
+    heap: list[tuple[float, int]] = []
+    stack = [s]
+    lim = hw * _h(start[0] - goal[0], start[1] - goal[1], octile) + _TIE
     expanded = 0
-    while heap:
-        _, _, i = heappop(heap)
+    while True:
+        if stack:
+            i = stack.pop()
+        elif heap:
+            f, i = heappop(heap)
+            lim = f + _TIE
+        else:
+            break
         if closed[i]:
             continue  # a stale entry: i was reached more cheaply since it was pushed
         closed[i] = 1
@@ -65,29 +89,139 @@ def _search(grid: GridMap, start: Cell, goal: Cell, connectivity: int,
         if i == t:
             break
         gi = g[i]
-        for off, cost, side_a, side_b in moves:
+        yi, xi = divmod(i, stride)
+        for off, cost, side_a, side_b, dx, dy in moves:
             j = i + off
-            if closed[j] or not free[j]:
-                continue
-            if side_a and not (free[i + side_a] and free[i + side_b]):
+            if not free[j] or (side_a and not (free[i + side_a] and free[i + side_b])):
                 continue
             ng = gi + cost
+            # No closed check needed: a closed node already holds its optimal g.
             if ng < g[j]:
                 g[j] = ng
                 parent[j] = i
-                hj = h[j]
-                heappush(heap, (ng + hj, hj, j))
+                hx, hy = xi + dx - gx, yi + dy - gy
+                if hx < 0:
+                    hx = -hx
+                if hy < 0:
+                    hy = -hy
+                f = ng + hw * (hx + r * hy if hx > hy else hy + r * hx)
+                if f <= lim:
+                    stack.append(j)
+                else:
+                    heappush(heap, (f, j))
     if not closed[t]:
         return PlanResult(found=False, expanded=expanded)
     return PlanResult(found=True, path=walk_back(pg, parent, t), cost=g[t], expanded=expanded)
 
 
+_DELTAS = ((1, 0), (0, 1), (-1, 0), (0, -1), (1, 1), (-1, 1), (-1, -1), (1, -1))  # as PaddedGrid.moves
+
+
+def _h(dx: int, dy: int, octile: bool) -> float:
+    dx, dy = abs(dx), abs(dy)
+    if octile:
+        return max(dx, dy) + _R * min(dx, dy)
+    return float(dx + dy)
+
+
+class GridGraph:
+    """A map's neighbour lists, built once, for many `astar` queries on the same map.
+
+    Building costs O(cells) Python work (about a millisecond per 1,000 cells); each query then
+    skips the free-cell and corner checks. Answers equal `astar(grid, ...)` exactly (same moves,
+    heuristic and tie-breaking). The map must not change; not thread-safe to build, safe to query.
+    """
+
+    def __init__(self, grid: GridMap, connectivity: int = 8) -> None:
+        check_connectivity(connectivity)
+        self.grid = grid
+        self.connectivity = connectivity
+        pg = PaddedGrid(grid)
+        self._pg = pg
+        free, stride = pg.free, pg.stride
+        self._cells = [(i % stride - 1, i // stride - 1) for i in range(pg.size)]
+        moves = [(m.offset, m.cost, m.side_a, m.side_b) for m in pg.moves(connectivity)]
+        # per flat index: ((j, cost, x_j, y_j), ...) with padded coordinates for the heuristic
+        self._nbrs: list[tuple[tuple[int, float, int, int], ...]] = [()] * pg.size
+        for i in np.flatnonzero(pg.free_array).tolist():
+            self._nbrs[i] = tuple(
+                (i + off, cost, (i + off) % stride, (i + off) // stride)
+                for off, cost, a, b in moves
+                if free[i + off] and (not a or (free[i + a] and free[i + b])))
+
+    def astar(self, start: Cell, goal: Cell) -> PlanResult:
+        """As `astar(self.grid, start, goal, self.connectivity)`. Raises UserInputError likewise."""
+        pg = self._pg
+        w, h, stride, free = pg.width, pg.height, pg.stride, pg.free
+        (sx, sy), (gx, gy) = start, goal
+        if not (0 <= sx < w and 0 <= sy < h and 0 <= gx < w and 0 <= gy < h):
+            check_endpoint(self.grid, start, "start")  # raises with the message
+            check_endpoint(self.grid, goal, "goal")
+        s, t = (sy + 1) * stride + sx + 1, (gy + 1) * stride + gx + 1
+        if not (free[s] and free[t]):
+            check_endpoint(self.grid, start, "start")
+            check_endpoint(self.grid, goal, "goal")
+        nbrs, octile = self._nbrs, self.connectivity == 8
+        r = _R if octile else 1.0  # octile or Manhattan, as in `astar`
+        gx, gy = gx + 1, gy + 1  # padded coordinates, as stored in the neighbour lists
+        n = pg.size
+        g = [INF] * n
+        parent = [-1] * n
+        closed = bytearray(n)
+        g[s] = 0.0
+        heap: list[tuple[float, int]] = []
+        stack = [s]
+        push, pop = stack.append, stack.pop
+        lim = _h(sx - goal[0], sy - goal[1], octile) + _TIE
+        expanded = 0
+        while True:
+            if stack:
+                i = pop()
+            elif heap:
+                f, i = heappop(heap)
+                lim = f + _TIE
+            else:
+                break
+            if closed[i]:
+                continue
+            closed[i] = 1
+            expanded += 1
+            if i == t:
+                break
+            gi = g[i]
+            for j, cost, hx, hy in nbrs[i]:
+                ng = gi + cost
+                if ng < g[j]:
+                    g[j] = ng
+                    parent[j] = i
+                    hx -= gx
+                    hy -= gy
+                    if hx < 0:
+                        hx = -hx
+                    if hy < 0:
+                        hy = -hy
+                    f = ng + (hx + r * hy if hx > hy else hy + r * hx)
+                    if f <= lim:
+                        push(j)
+                    else:
+                        heappush(heap, (f, j))
+        if not closed[t]:
+            return PlanResult(found=False, expanded=expanded)
+        cells, path, i = self._cells, [], t
+        while i != -1:
+            path.append(cells[i])
+            i = parent[i]
+        path.reverse()
+        return PlanResult(found=True, path=path, cost=g[t], expanded=expanded)
+
+
 def walk_back(pg: PaddedGrid, parent: list[int], end: int) -> list[Cell]:
     """Cells from the search root to `end` by following parent links."""
     out: list[Cell] = []
-    i = end
+    stride, i = pg.stride, end
     while i != -1:
-        out.append(pg.cell(i))
+        y, x = divmod(i, stride)
+        out.append((x - 1, y - 1))
         i = parent[i]
     out.reverse()
     return out

@@ -43,7 +43,9 @@ class PaddedGrid:
         self.height = grid.height
         self.stride = grid.width + 2
         self.size = self.stride * (grid.height + 2)
-        self.free_array: NDArray[np.bool_] = np.pad(~occ, 1, constant_values=False).ravel()
+        padded = np.zeros((grid.height + 2, self.stride), dtype=bool)
+        np.logical_not(occ, out=padded[1:-1, 1:-1])
+        self.free_array: NDArray[np.bool_] = padded.ravel()
         # A Python list of bools indexes ~3x faster than a numpy array inside a Python loop.
         self.free: list[bool] = self.free_array.tolist()
 
