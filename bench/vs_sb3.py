@@ -98,7 +98,8 @@ def run_sb3(env_cfg: EnvConfig, steps: int, eval_every: int, target: float, seed
     vec = make_vec_env(lambda: GridNavEnv(env_cfg), n_envs=n_envs, seed=seed)
     a = get_preset("dqn")
     # Same hyper-parameters; SB3 counts target_update_interval in environment steps.
-    model = DQN("MlpPolicy", vec, learning_rate=a.lr, buffer_size=a.buffer_size, learning_starts=a.learning_starts,
+    model = DQN("MlpPolicy", vec, learning_rate=a.lr, buffer_size=a.buffer_size,
+                learning_starts=a.learning_starts,
                 batch_size=a.batch_size, gamma=a.gamma, train_freq=4 if n_envs == 1 else 1, gradient_steps=1,
                 target_update_interval=a.target_every * 64, exploration_fraction=0.1,
                 exploration_final_eps=a.eps_end, max_grad_norm=a.grad_clip,
@@ -113,7 +114,8 @@ def run_sb3(env_cfg: EnvConfig, steps: int, eval_every: int, target: float, seed
 
 def _summary(name: str, steps: int, wall: float, tracker: Tracker) -> dict[str, Any]:
     hit = tracker.reached()
-    return {"agent": name, "env_steps": steps, "wall_s": round(wall, 2), "steps_per_s": round(steps / wall, 1),
+    return {"agent": name, "env_steps": steps, "wall_s": round(wall, 2),
+            "steps_per_s": round(steps / wall, 1),
             "steps_to_target": hit[0] if hit else None, "wall_s_to_target": round(hit[1], 2) if hit else None,
             "final_success": tracker.points[-1][2] if tracker.points else None}
 
@@ -137,7 +139,8 @@ def main() -> None:
     for r in results[1:]:
         r["throughput_ratio_ours_over_sb3"] = round(ours["steps_per_s"] / r["steps_per_s"], 2)
         if ours["wall_s_to_target"] and r["wall_s_to_target"]:
-            r["time_to_target_ratio_sb3_over_ours"] = round(r["wall_s_to_target"] / ours["wall_s_to_target"], 2)
+            ratio = r["wall_s_to_target"] / ours["wall_s_to_target"]
+            r["time_to_target_ratio_sb3_over_ours"] = round(ratio, 2)
     if args.json:
         print(json.dumps(results))
         return

@@ -45,7 +45,8 @@ class CompareConfig:
 def scenario_env(spec: str, moving: int, reward: str) -> EnvConfig:
     features = ("occupancy", "goal", "heading", "geodesic") + (("moving",) if moving else ())
     return EnvConfig(map=spec, mode="maps" if spec.startswith("random:") else "known", moving=moving,
-                     action_set="grid5" if moving else "grid4", observation=ObservationSpec(features=features),
+                     action_set="grid5" if moving else "grid4",
+                     observation=ObservationSpec(features=features),
                      reward=reward)
 
 
@@ -83,7 +84,8 @@ def run_compare(cfg: CompareConfig, out: Path, log: Any = sys.stderr) -> dict[st
             for seed in range(cfg.seeds):
                 for method in cfg.methods:
                     print(f"compare: {tag} seed {seed} {method}", file=log, flush=True)
-                    ep, summary = _run_method(method, env_cfg, seed, cfg, out / "runs" / tag / f"{method}-s{seed}")
+                    run_dir = out / "runs" / tag / f"{method}-s{seed}"
+                    ep, summary = _run_method(method, env_cfg, seed, cfg, run_dir)
                     per_method[method].append(summary)
                     rewards[method].extend(ep.rewards.tolist())
                     if seed == 0:
@@ -114,7 +116,8 @@ def run_compare(cfg: CompareConfig, out: Path, log: Any = sys.stderr) -> dict[st
     overall = {m: {"iqm": iqm(np.concatenate(v)), "ci95": list(stratified_bootstrap(v, iqm))}
                for m, v in pooled.items() if v}
     budget = {"time_budget_s": cfg.time_budget_s, "steps": cfg.steps, "episodes": cfg.episodes}
-    config = {"envs": list(cfg.envs), "moving": list(cfg.moving), "seeds": cfg.seeds, "methods": list(cfg.methods),
+    config = {"envs": list(cfg.envs), "moving": list(cfg.moving), "seeds": cfg.seeds,
+              "methods": list(cfg.methods),
               "budget": budget, "eval_episodes": cfg.eval_episodes, "reward": cfg.reward, "overall": overall}
     write_report(out, scenarios, config)
     return {"report_md": str(out / "report.md"), "report_json": str(out / "report.json"), "overall": overall}

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from numpy.typing import NDArray
+from torch.nn import functional
 
 from training.networks import QNetwork
 from training.replay import Batch
@@ -95,7 +95,7 @@ class DQNAgent:
     # -- acting ---------------------------------------------------------------------------
     def q_values(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         with torch.no_grad():
-            return self.q(torch.from_numpy(obs)).numpy()
+            return np.asarray(self.q(torch.from_numpy(obs)).numpy(), dtype=np.float32)
 
     def act(self, obs: NDArray[np.float32], explore: float, rng: np.random.Generator) -> NDArray[np.int64]:
         """Actions for a batch of observations; `explore` is ε or σ_t (see `exploration`)."""
@@ -103,7 +103,8 @@ class DQNAgent:
         n = q.shape[0]
         if self.config.exploration == "gaussian":
             spread = np.maximum(q.max(axis=1, keepdims=True) - q.min(axis=1, keepdims=True), 1e-3)
-            return np.argmax(q + explore * spread * rng.standard_normal(q.shape), axis=1).astype(np.int64)
+            noisy = q + explore * spread * rng.standard_normal(q.shape)
+            return np.asarray(np.argmax(noisy, axis=1), dtype=np.int64)
         greedy = np.argmax(q, axis=1)
         random = rng.integers(0, self.n_actions, size=n)
         return np.where(rng.random(n) < explore, random, greedy).astype(np.int64)
@@ -135,7 +136,7 @@ class DQNAgent:
                 q_next = q_next_target.max(dim=1).values
             y = returns + discount * q_next
         td = y - q.detach()
-        loss = (weights * F.smooth_l1_loss(q, y, reduction="none")).mean()
+        loss = (weights * functional.smooth_l1_loss(q, y, reduction="none")).mean()
 
         lr = c.lr
         if c.adaptive_lr:

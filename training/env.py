@@ -32,7 +32,7 @@ MOVING_FEATURES = ObservationSpec(features=("occupancy", "moving", "goal", "head
 class GridNavEnv(gym.Env[NDArray[np.float32], np.int64]):
     """Grid navigation (see training/vec_env.py for the dynamics). `split`: "train" or "eval"."""
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata = {"render_modes": []}  # noqa: RUF012  (gymnasium declares it an instance attribute)
 
     def __init__(self, config: EnvConfig | None = None, split: str = "train", **fields: Any) -> None:
         self.config = config or EnvConfig(**fields)

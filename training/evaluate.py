@@ -55,7 +55,7 @@ class OnnxPolicy:
         return np.asarray(self.session.run(None, {self.input_name: obs})[0])
 
     def __call__(self, env: VecGridEnv, obs: NDArray[np.float32]) -> NDArray[np.int64]:
-        return np.argmax(self.q_values(obs), axis=1).astype(np.int64)
+        return np.asarray(np.argmax(self.q_values(obs), axis=1), dtype=np.int64)
 
     def decision_us(self, env: VecGridEnv, samples: int = 500) -> float:
         """Median µs of one robot decision: encode one observation, run the net, argmax."""
@@ -95,7 +95,8 @@ def run_episodes(env_cfg: EnvConfig, decide: Decide, episodes: int, seed: int,
     start_heading = env.heading.copy()
     shortest = env.geo[np.arange(n), env.start[:, 1], env.start[:, 0]].copy()
     grids = [GridMap(env.occupied[i], env.base_map.cell_size_m, env.base_map.origin_xy_m,
-                     tuple(env.start[i]), tuple(env.goal[i])) for i in range(n)]  # type: ignore[arg-type]
+                     (int(env.start[i, 0]), int(env.start[i, 1])), (int(env.goal[i, 0]), int(env.goal[i, 1])))
+             for i in range(n)]
     trace = [env.xy.copy()]
     active = np.ones(n, dtype=bool)
     success = np.zeros(n, dtype=bool)
@@ -119,10 +120,10 @@ def run_episodes(env_cfg: EnvConfig, decide: Decide, episodes: int, seed: int,
         if not active.any():
             break
     cells = np.stack(trace)  # (T + 1, n, 2)
-    paths = []
+    paths: list[list[tuple[int, int]]] = []
     for i in range(n):
-        p = [tuple(int(v) for v in c) for c in cells[: lengths[i] + 1, i]]
-        paths.append([c for j, c in enumerate(p) if j == 0 or c != p[j - 1]])  # type: ignore[misc]
+        p = [(int(c[0]), int(c[1])) for c in cells[: lengths[i] + 1, i]]
+        paths.append([c for j, c in enumerate(p) if j == 0 or c != p[j - 1]])
     return (Episodes(success, collided, paths, shortest, taken, start_heading, grids, rewards), env)
 
 
@@ -131,7 +132,10 @@ def summarise(ep: Episodes, max_gap_episodes: int = MAX_GAP_EPISODES) -> dict[st
     n = len(ep.success)
     k = int(ep.success.sum())
     lo, hi = wilson_interval(k, n)
-    dist, tt, energy, gaps = [], [], [], []
+    dist: list[float] = []
+    tt: list[float] = []
+    energy: list[float] = []
+    gaps: list[float] = []
     weights = ObjectiveWeights()
     for i in np.nonzero(ep.success)[0]:
         grid, path = ep.grids[i], ep.paths[i]

@@ -79,7 +79,8 @@ def export_artifact(net: QNetwork, obs_samples: NDArray[np.float32], out_dir: Pa
     manifest = Manifest(
         onnx_sha256=sha256_file(onnx_file), observation=observation, action_set=action_set, env=env,
         algorithm=algorithm, evaluation=dict(evaluation or {}),
-        golden={"observations": golden_obs.astype(float).tolist(), "q_values": golden_q.astype(float).tolist()},
+        golden={"observations": golden_obs.astype(float).tolist(),
+                "q_values": golden_q.astype(float).tolist()},
         onnx_file=onnx_file.name)
     write_manifest(manifest, out_dir / "manifest.json")
     return manifest

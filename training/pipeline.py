@@ -38,7 +38,7 @@ def train_and_export(cfg: TrainConfig, out: Path, eval_episodes: int = 200,
                     algorithm={"name": cfg.algo, "seed": cfg.seed, "hyperparameters": meta["agent"],
                                "n_envs": cfg.n_envs, "budget": meta["budget"],
                                "train_wall_s": round(result.wall_s, 2), "env_steps": result.env_steps,
-                               "episodes": int(len(result.episode_rewards))})
+                               "episodes": len(result.episode_rewards)})
     evaluation: dict[str, Any] = {}
     if eval_episodes > 0:
         from training.evaluate import evaluate_policy
@@ -49,6 +49,6 @@ def train_and_export(cfg: TrainConfig, out: Path, eval_episodes: int = 200,
         write_manifest(type(manifest)(**{**manifest.to_json(), "evaluation": evaluation}),
                        out / "manifest.json")
     return {"algo": cfg.algo, "seed": cfg.seed, "train_wall_s": result.wall_s, "env_steps": result.env_steps,
-            "episodes": int(len(result.episode_rewards)),
+            "episodes": len(result.episode_rewards),
             "train_success_last": float(result.episode_success[-500:].mean()) if len(result.episode_success)
             else 0.0, "evaluation": evaluation, "out": str(out)}

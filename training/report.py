@@ -65,7 +65,8 @@ def _fmt(agg: dict[str, Any], m: str, digits: int = 3) -> str:
 def radar_scores(methods: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
     """Objectives normalised to [0, 1] with 1 = best among the methods (Fig. 12)."""
     axes = {"distance": "path_distance_m", "time": "travel_time_s", "energy": "energy",
-            "success": "success_rate", "collision-free": "collision_rate", "decision speed": "decision_us_p50"}
+            "success": "success_rate", "collision-free": "collision_rate",
+            "decision speed": "decision_us_p50"}
     scores: dict[str, dict[str, float]] = {name: {} for name in methods}
     for label, m in axes.items():
         vals = {n: a["iqm"].get(m) for n, a in methods.items()}
@@ -84,7 +85,7 @@ def radar_scores(methods: dict[str, dict[str, Any]]) -> dict[str, dict[str, floa
 
 def where_astar_wins(methods: dict[str, dict[str, Any]], moving: int) -> list[str]:
     """Plain statements, computed from the figures, of where the planners beat the learned policies."""
-    lines = []
+    lines: list[str] = []
     planners = {n: a for n, a in methods.items() if n in PLANNER_NAMES}
     learned = {n: a for n, a in methods.items() if n not in PLANNER_NAMES}
     if not planners or not learned:
@@ -94,7 +95,8 @@ def where_astar_wins(methods: dict[str, dict[str, Any]], moving: int) -> list[st
     for p, a in planners.items():
         pi = a["iqm"]
         if pi.get("success_rate", 0) >= bl.get("success_rate", 0) and pi.get("spl", 0) >= bl.get("spl", 0):
-            lines.append(f"{PLANNER_NAMES[p]} matches or beats the best learned policy ({best_learned}) on success "
+            lines.append(f"{PLANNER_NAMES[p]} matches or beats the best learned policy ({best_learned}) "
+                         "on success "
                          f"({pi.get('success_rate', 0):.3f} vs {bl.get('success_rate', 0):.3f}) and SPL "
                          f"({pi.get('spl', 0):.3f} vs {bl.get('spl', 0):.3f}) with no training at all: on a "
                          "known static map a complete, optimal search cannot be beaten on path length "

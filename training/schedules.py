@@ -11,7 +11,7 @@ import math
 
 def exponential(start: float, end: float, decay: float, count: float) -> float:
     """max(end, start · (1 − decay)^count): Table 3's ε schedule (count = episodes)."""
-    return max(end, start * (1.0 - decay) ** count)
+    return max(end, start * float((1.0 - decay) ** count))
 
 
 def linear(start: float, end: float, fraction: float) -> float:

@@ -149,7 +149,8 @@ def train(cfg: TrainConfig, out_dir: Path | None = None,
                 save_checkpoint(agent, cfg, out_dir / "checkpoint.pt")
                 last_ckpt = time.perf_counter()
         # The last record, so even a run shorter than one log interval leaves a line.
-        rec = _record(env_steps, rewards, success, time.perf_counter() - t0 - paused, explore, stats_loss, agent)
+        wall_now = time.perf_counter() - t0 - paused
+        rec = _record(env_steps, rewards, success, wall_now, explore, stats_loss, agent)
         history.append(rec)
         if metrics:
             metrics.write(json.dumps(rec) + "\n")

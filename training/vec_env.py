@@ -89,9 +89,10 @@ class VecGridEnv:
         self.scale = float(max(self.height, self.width))
         self._geo_table: NDArray[np.float64] | None = None
         if config.mode == "maps":
-            first = maps.EVAL_SEED_BASE if split == "eval" else 0
-            self._pool_seeds = first + np.arange(config.map_pool if split == "train" else 10 * config.map_pool)
-            self._pool: NDArray[np.bool_] | None = maps.random_maps(config.map, self._pool_seeds[:config.map_pool])
+            # Training draws from a fixed pool of maps; evaluation builds fresh unseen maps per reset.
+            self._pool_seeds = np.arange(config.map_pool)
+            self._pool: NDArray[np.bool_] | None = (maps.random_maps(config.map, self._pool_seeds)
+                                                     if split == "train" else None)
         else:
             self._pool = None
             free = maps.free_cells(base.occupied)
@@ -134,8 +135,7 @@ class VecGridEnv:
             return
         c = self.config
         if c.mode == "maps":
-            assert self._pool is not None
-            if self.split == "train":
+            if self._pool is not None:
                 m = self.rng.integers(0, len(self._pool), size=idx.size)
                 self.occupied[idx] = self._pool[m]
                 self.map_ids[idx] = self._pool_seeds[m]
@@ -144,7 +144,8 @@ class VecGridEnv:
                 self.occupied[idx] = maps.random_maps(c.map, seeds)
                 self.map_ids[idx] = seeds
         if c.mode == "fixed":
-            assert self.base_map.start is not None and self.base_map.goal is not None
+            assert self.base_map.start is not None
+            assert self.base_map.goal is not None
             self.start[idx] = self.base_map.start
             self.goal[idx] = self.base_map.goal
             self.geo[idx] = batched_geodesic(~self.occupied[idx], self.goal[idx], c.connectivity)

@@ -78,10 +78,7 @@ def _gather(grid: NDArray[Any], xs: NDArray[np.int64], ys: NDArray[np.int64],
     h, w = grid.shape[-2:]
     inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
     cx, cy = np.clip(xs, 0, w - 1), np.clip(ys, 0, h - 1)
-    if grid.ndim == 2:
-        vals = grid[cy, cx]
-    else:
-        vals = grid[np.arange(xs.shape[0])[:, None], cy, cx]
+    vals = grid[cy, cx] if grid.ndim == 2 else grid[np.arange(xs.shape[0])[:, None], cy, cx]
     return np.where(inside, vals, fill).astype(np.float64)
 
 

@@ -35,9 +35,11 @@ def test_train_writes_metrics_curve_checkpoint_and_artifact(trained: Path) -> No
                  "episode_rewards.npy"):
         assert (trained / name).is_file(), name
     records = [json.loads(line) for line in (trained / "metrics.jsonl").read_text().splitlines()]
-    assert records and {"env_steps", "success_rate", "explore", "loss"} <= set(records[0])
+    assert records
+    assert {"env_steps", "success_rate", "explore", "loss"} <= set(records[0])
     manifest = json.loads((trained / "manifest.json").read_text())
-    assert manifest["algorithm"]["name"] == "idqn" and manifest["evaluation"]["episodes"] == 50
+    assert manifest["algorithm"]["name"] == "idqn"
+    assert manifest["evaluation"]["episodes"] == 50
 
 
 def test_eval_prints_exactly_the_report_fields(trained: Path) -> None:
@@ -55,12 +57,14 @@ def test_export_from_checkpoint_reproduces_the_policy(trained: Path, tmp_path: P
     r = _run("export", "--checkpoint", str(trained / "checkpoint.pt"), "--out", str(tmp_path), "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["parity_argmax_equal"] and out["parity_max_abs_diff"] < 1e-5
+    assert out["parity_argmax_equal"]
+    assert out["parity_max_abs_diff"] < 1e-5
 
 
 def test_compare_smoke(tmp_path: Path) -> None:
     r = _run("compare", "--env", "random:8x8:6", "--moving", "0,2", "--seeds", "1", "--methods",
-             "astar,replan-astar,dqn", "--steps", "2000", "--eval-episodes", "10", "--out", str(tmp_path), "--json")
+             "astar,replan-astar,dqn", "--steps", "2000", "--eval-episodes", "10", "--out", str(tmp_path),
+             "--json")
     assert r.returncode == 0, r.stderr
     report = json.loads((tmp_path / "report.json").read_text())
     assert [s["moving"] for s in report["scenarios"]] == [0, 2]
@@ -89,4 +93,6 @@ def test_corrupt_manifest_is_one_line_and_exit_2(trained: Path, tmp_path: Path) 
     (tmp_path / "manifest.json").write_text((trained / "manifest.json").read_text()[:-40])
     r = _run("eval", "--policy", str(tmp_path), "--episodes", "5")
     assert r.returncode == 2
-    assert r.stderr.count("\n") == 1 and "manifest.json: line" in r.stderr and "not valid JSON" in r.stderr
+    assert r.stderr.count("\n") == 1
+    assert "manifest.json: line" in r.stderr
+    assert "not valid JSON" in r.stderr

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import training.env  # noqa: F401  (registers the ids)
+import training.env
 from training import maps
 from training.vec_env import EnvConfig, VecGridEnv
 
@@ -15,7 +15,7 @@ from training.vec_env import EnvConfig, VecGridEnv
 def test_gymnasium_env_passes_the_checker_and_registered_ids_make() -> None:
     env = gym.make("RobotStack/GridNav-Env1-v0")
     check_env(env.unwrapped, skip_render_check=True)
-    obs, info = env.reset(seed=3)
+    obs, _info = env.reset(seed=3)
     assert obs.shape == env.observation_space.shape
     env.close()
     moving = gym.make("RobotStack/GridNav-Env2-Moving-v0")
@@ -55,11 +55,15 @@ def test_collision_ends_the_episode_and_goal_pays_the_table2_reward() -> None:
         pytest.skip("neighbour of the sampled goal is blocked")
     right = 3 if env.goal[0, 0] > env.xy[0, 0] else 2
     res = env.step(np.array([right]))
-    assert res.reached[0] and res.terminated[0] and res.reward[0] == pytest.approx(100 - 1)
+    assert res.reached[0]
+    assert res.terminated[0]
+    assert res.reward[0] == pytest.approx(100 - 1)
     env.xy[:] = [[0, 0]]
     env.heading[:] = 0
     res = env.step(np.array([2]))  # left from x = 0: off the map
-    assert res.collided[0] and res.terminated[0] and res.reward[0] == pytest.approx(-50 - 1)
+    assert res.collided[0]
+    assert res.terminated[0]
+    assert res.reward[0] == pytest.approx(-50 - 1)
     assert res.xy_after[0].tolist() == [0, 0]
 
 

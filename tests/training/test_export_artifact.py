@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -69,13 +70,15 @@ def test_manifest_errors_name_the_file_and_field(tmp_path: Path) -> None:
     cases = [({"onnx_sha256": None}, "missing field 'onnx_sha256'"),
              ({"format_version": 2}, "'format_version' is 2"),
              ({"observation": {"features": ["lidar"], "window": 7, "size": 3}}, "field 'observation'"),
-             ({"action_set": {"name": "grid4", "names": ["a"], "primitives": []}}, "differs from this runtime"),
+             ({"action_set": {"name": "grid4", "names": ["a"], "primitives": []}},
+              "differs from this runtime"),
              ({"golden": {"observations": [[0.0]], "q_values": [[0.0]]}}, "golden' row 0"),
              ({"env": []}, "'env' has the wrong type")]
     for change, message in cases:
         path.write_text(good)
         _rewrite(path, **change)
-        with pytest.raises(UserInputError, match=str(path).replace(".", r"\.") + ".*" + message.replace("'", ".")):
+        pattern = re.escape(str(path)) + ".*" + re.escape(message)
+        with pytest.raises(UserInputError, match=pattern):
             load_manifest(path)
     path.write_text(good[:100])
     with pytest.raises(UserInputError, match="not valid JSON"):

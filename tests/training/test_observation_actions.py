@@ -58,8 +58,10 @@ def test_observation_layout() -> None:
     o = encode(spec, occ, np.array([[2, 2]]), np.array([[4, 2]]), np.array([2]),
                movers=np.array([[[1, 1], [4, 4]]]), geodesic=geo)[0]
     window, moving = o[:9].reshape(3, 3), o[9:18].reshape(3, 3)
-    assert window[2, 1] == 1.0 and window.sum() == 1.0  # row 2 of the patch is y + 1
-    assert moving[0, 0] == 1.0 and moving.sum() == 1.0  # mover at (1, 1) = patch (row 0, col 0)
+    assert window[2, 1] == 1.0
+    assert window.sum() == 1.0
+    assert moving[0, 0] == 1.0
+    assert moving.sum() == 1.0
     np.testing.assert_allclose(o[18:20], [2 / 5, 0.0])
     np.testing.assert_allclose(o[20:22], [0.0, 1.0], atol=1e-7)
     hints = o[22:30]
@@ -86,7 +88,7 @@ def test_batched_geodesic_equals_the_planner(connectivity: int) -> None:
 
 
 def test_bad_spec_is_a_user_error() -> None:
-    with pytest.raises(UserInputError, match="observation.window"):
+    with pytest.raises(UserInputError, match=r"observation\.window"):
         ObservationSpec(window=4)
     with pytest.raises(UserInputError, match="unknown feature"):
         ObservationSpec(features=("lidar",))

@@ -63,17 +63,25 @@ def test_n_step_return_sums_discounted_rewards_and_stops_at_episode_end() -> Non
     ret, boot, disc = buf.n_step_targets(np.array([0, 2, 3, 4, 5]), np.zeros(5, np.int64))
     # t=0: 1 + .9·2 + .81·3, bootstrap from s3 with γ³
     assert ret[0] == pytest.approx(1 + g * 2 + g * g * 3)
-    assert boot[0, 0] == 3 and disc[0] == pytest.approx(g**3)
+    assert boot[0, 0] == 3
+    assert disc[0] == pytest.approx(g**3)
     # t=2: 3 + .9·4, then the episode terminated: no bootstrap
-    assert ret[1] == pytest.approx(3 + g * 4) and disc[1] == 0.0
-    assert ret[2] == pytest.approx(4.0) and disc[2] == 0.0
+    assert ret[1] == pytest.approx(3 + g * 4)
+    assert disc[1] == 0.0
+    assert ret[2] == pytest.approx(4.0)
+    assert disc[2] == 0.0
     # t=4: only rows 4 and 5 exist yet (5 is the newest): shorter return, bootstraps from s6
-    assert ret[3] == pytest.approx(5 + g * 6) and boot[3, 0] == 6 and disc[3] == pytest.approx(g**2)
-    assert ret[4] == pytest.approx(6.0) and disc[4] == pytest.approx(g)
+    assert ret[3] == pytest.approx(5 + g * 6)
+    assert boot[3, 0] == 6
+    assert disc[3] == pytest.approx(g**2)
+    assert ret[4] == pytest.approx(6.0)
+    assert disc[4] == pytest.approx(g)
 
 
 def test_truncation_bootstraps_from_the_true_last_observation() -> None:
     buf = ReplayBuffer(100, 1, 1, n_step=3, gamma=0.5)
     _fill(buf, [1.0, 1.0, 1.0, 1.0], [False] * 4, [False, True, False, False])
     ret, boot, disc = buf.n_step_targets(np.array([0]), np.zeros(1, np.int64))
-    assert ret[0] == pytest.approx(1.5) and boot[0, 0] == 2 and disc[0] == pytest.approx(0.25)
+    assert ret[0] == pytest.approx(1.5)
+    assert boot[0, 0] == 2
+    assert disc[0] == pytest.approx(0.25)

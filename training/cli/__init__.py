@@ -6,8 +6,14 @@ from __future__ import annotations
 import argparse
 import contextlib
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from robot_stack.errors import UserInputError
+
+if TYPE_CHECKING:
+    from robot_stack.navigation.observation import ObservationSpec
+    from training.rewards import RewardWeights
+    from training.vec_env import EnvConfig
 
 
 def add_env_arguments(parser: argparse.ArgumentParser, with_observation: bool = True) -> None:
@@ -33,15 +39,16 @@ def add_env_arguments(parser: argparse.ArgumentParser, with_observation: bool = 
         g.add_argument("--window", type=int, default=7, help="local occupancy window (cells, odd)")
 
 
-def env_config_from_args(args: argparse.Namespace, base: dict[str, object] | None = None,
-                         observation: object = None, action_set: str | None = None):  # type: ignore[no-untyped-def]
+def env_config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None,
+                         observation: ObservationSpec | None = None,
+                         action_set: str | None = None) -> EnvConfig:
     """EnvConfig from the options, falling back to `base` (a manifest's env) then defaults."""
     from robot_stack.navigation.observation import ObservationSpec
     from training.vec_env import EnvConfig
 
     base = base or {}
     spec = args.env or str(base.get("map", "paper-env1"))
-    moving = args.moving if args.moving is not None else int(base.get("moving", 0))  # type: ignore[call-overload]
+    moving = args.moving if args.moving is not None else int(base.get("moving", 0))
     if moving < 0:
         raise UserInputError(f"--moving: must be >= 0, got {moving}")
     mode = args.mode or (str(base["mode"]) if "mode" in base and args.env is None
@@ -51,13 +58,13 @@ def env_config_from_args(args: argparse.Namespace, base: dict[str, object] | Non
         if moving and "moving" not in features:
             features.append("moving")
         observation = ObservationSpec(features=tuple(features), window=args.window)
-    map_seed = args.map_seed if args.map_seed is not None else int(base.get("map_seed", 0))  # type: ignore[call-overload]
-    max_steps = args.max_steps if args.max_steps is not None else int(base.get("max_steps", 200))  # type: ignore[call-overload]
+    map_seed = args.map_seed if args.map_seed is not None else int(base.get("map_seed", 0))
+    max_steps = args.max_steps if args.max_steps is not None else int(base.get("max_steps", 200))
     weights = _reward_weights(str(base.get("reward", getattr(args, "reward", "table2"))),
                               getattr(args, "reward_weight", []), base.get("reward_weights"))
     cfg = EnvConfig(map=spec, weights=weights, map_seed=map_seed, mode=mode, moving=moving,
-                    action_set=action_set or getattr(args, "action_set", "grid4"),
-                    observation=observation,  # type: ignore[arg-type]
+                    action_set=action_set or str(getattr(args, "action_set", "grid4")),
+                    observation=observation,
                     reward=str(base.get("reward", getattr(args, "reward", "table2"))), max_steps=max_steps)
     from training import maps
 
@@ -65,18 +72,19 @@ def env_config_from_args(args: argparse.Namespace, base: dict[str, object] | Non
     return cfg
 
 
-def _reward_weights(scheme: str, items: list[str], base: object):  # type: ignore[no-untyped-def]
+def _reward_weights(scheme: str, items: list[str], base: object) -> RewardWeights:
     import dataclasses
 
     from training.rewards import RewardWeights, weights_for
 
     weights = RewardWeights(**base) if isinstance(base, dict) else weights_for(scheme)
     names = {f.name for f in dataclasses.fields(RewardWeights)}
-    changes = {}
+    changes: dict[str, float] = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or key not in names:
-            raise UserInputError(f"--reward-weight {item!r}: expected NAME=VALUE with NAME one of {sorted(names)}")
+            raise UserInputError(f"--reward-weight {item!r}: expected NAME=VALUE with NAME one of "
+                                 f"{sorted(names)}")
         try:
             changes[key] = float(value)
         except ValueError:

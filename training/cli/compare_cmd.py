@@ -20,7 +20,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--moving", default="0,10", help="mover counts, comma separated (default 0,10)")
     parser.add_argument("--seeds", type=int, default=3, help="training seeds per method (default 3)")
     parser.add_argument("--methods", default=None,
-                        help="comma separated subset of astar, replan-astar, lattice, dqn, ddqn, d3qn, edqn, idqn")
+                        help="comma separated subset of astar, replan-astar, lattice, dqn, ddqn, d3qn, "
+                             "edqn, idqn")
     parser.add_argument("--out", required=True, help="output directory")
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument("--time-budget-s", type=float, help="training wall time per run (default 60)")

@@ -31,7 +31,8 @@ def run(args: argparse.Namespace) -> int:
         state = torch.load(ckpt, map_location="cpu", weights_only=True)
         meta = json.loads(state["config_json"])
     except (pickle.UnpicklingError, RuntimeError, KeyError, EOFError, json.JSONDecodeError) as exc:
-        raise UserInputError(f"{ckpt}: not a robot-stack checkpoint ({str(exc).splitlines()[0][:120]})") from None
+        first = str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__
+        raise UserInputError(f"{ckpt}: not a robot-stack checkpoint ({first})") from None
     out = writable_dir(args.out)
 
     from robot_stack.navigation.observation import ObservationSpec
@@ -46,9 +47,11 @@ def run(args: argparse.Namespace) -> int:
                                             for k, v in meta["agent"].items()})
     e = meta["env"]
     env_cfg = EnvConfig(map=e["map"], map_seed=e["map_seed"], mode=e["mode"], moving=e["moving"],
-                        action_set=e["action_set"], observation=ObservationSpec.from_json(meta["observation"]),
+                        action_set=e["action_set"],
+                        observation=ObservationSpec.from_json(meta["observation"]),
                         reward=e["reward"], max_steps=e["max_steps"], map_pool=e["map_pool"])
-    cfg = TrainConfig(algo=meta["algo"], agent=agent_cfg, env=env_cfg, seed=meta["seed"], n_envs=meta["n_envs"])
+    cfg = TrainConfig(algo=meta["algo"], agent=agent_cfg, env=env_cfg, seed=meta["seed"],
+                      n_envs=meta["n_envs"])
     net = QNetwork(env_cfg.observation.size, VecGridEnv.action_count(env_cfg.action_set), agent_cfg.hidden,
                    agent_cfg.dueling)
     net.load_state_dict(state["q"])

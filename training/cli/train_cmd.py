@@ -74,6 +74,7 @@ def run(args: argparse.Namespace) -> int:
         ev = summary.get("evaluation") or {}
         print(f"trained {args.algo} on {env_cfg.map} in {summary['train_wall_s']:.1f} s "
               f"({summary['env_steps']} steps, {summary['episodes']} episodes); "
-              f"held-out success {ev.get('success_rate', float('nan')):.3f}, SPL {ev.get('spl', float('nan')):.3f}"
+              f"held-out success {ev.get('success_rate', float('nan')):.3f}, "
+              f"SPL {ev.get('spl', float('nan')):.3f}"
               f" -> {out / 'policy.onnx'}", file=sys.stderr)
     return 0
