@@ -1,0 +1,220 @@
+"""The EKF against filterpy 2.0 (oracle), finite-difference Jacobians, and the plant's ground
+truth: error bounds on straight, turning and noisy runs, and NEES consistency over seeded runs."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from filterpy.kalman import ExtendedKalmanFilter
+
+from robot_stack.estimation.ekf import CHI2_999, EkfNoise, WheelOdometryEkf
+from robot_stack.kinematics import DiffDriveGeometry, Pose2D, wrap_angle
+from sim_bridge.plant import DiffDrivePlant, PlantParams
+
+GEO = DiffDriveGeometry(0.05, 0.30)
+DT = 0.01
+# The plant's slip is an Ornstein-Uhlenbeck process (std σ, correlation time τ). Over a run much
+# longer than τ a wheel's travel error has variance 2·σ²·τ·u per metre at rim speed u: the
+# white-noise model of the filter. With a short τ the filter is exactly the right model.
+TAU = 0.002
+RIM_M_S = 0.45
+
+
+def wheel_var(sigma: float) -> float:
+    return 2 * sigma**2 * TAU * RIM_M_S
+
+
+def drive(plant: DiffDrivePlant, ekf: WheelOdometryEkf, wheels: list[tuple[float, float, float]],
+          gyro: bool = False) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Command (left, right, seconds) segments on the plant; feed encoders (and gyro) to the EKF
+    every 10 ms. Returns (error x/y/yaw, P[:3,:3]) per step."""
+    out = []
+    last = plant.wheel_positions_rad()
+    for left, right, seconds in wheels:
+        plant.set_wheel_speed_targets(left, right)
+        for _ in range(round(seconds / DT)):
+            plant.step(DT)
+            pos = plant.wheel_positions_rad()
+            ekf.predict(pos[0] - last[0], pos[1] - last[1], DT)
+            last = pos
+            if gyro:
+                ekf.update_gyro(plant.gyro_rate_rad_s())
+            x, y, yaw = plant.pose
+            e = np.array([ekf.x[0] - x, ekf.x[1] - y, wrap_angle(float(ekf.x[2]) - yaw)])
+            out.append((e, ekf.P[:3, :3].copy()))
+    return out
+
+
+def test_predict_jacobians_match_finite_differences() -> None:
+    ekf = WheelOdometryEkf(GEO, EkfNoise(), Pose2D(1.0, 2.0, 0.7))
+    dl, dr = 0.8, 1.3
+    x0 = ekf.x.copy()
+
+    def f(state: np.ndarray, u: tuple[float, float]) -> np.ndarray:
+        e = WheelOdometryEkf(GEO, EkfNoise(), Pose2D(0, 0, 0))
+        e.x = state.copy()
+        e.predict(u[0] / GEO.wheel_radius_m, u[1] / GEO.wheel_radius_m, DT)
+        return e.x
+
+    u0 = (dl * GEO.wheel_radius_m, dr * GEO.wheel_radius_m)
+    eps = 1e-6
+    F_num = np.column_stack([(f(x0 + eps * np.eye(5)[i], u0) - f(x0 - eps * np.eye(5)[i], u0)) / (2 * eps)
+                             for i in range(5)])
+    G_num = np.column_stack([(f(x0, (u0[0] + eps * (i == 0), u0[1] + eps * (i == 1)))
+                              - f(x0, (u0[0] - eps * (i == 0), u0[1] - eps * (i == 1)))) / (2 * eps)
+                             for i in range(2)])
+    # reconstruct the analytic F and G from one predict of the covariance with unit test inputs
+    P0 = np.diag([1e-2, 2e-2, 3e-2, 0.0, 1e-3])
+    ekf.P = P0.copy()
+    ekf.noise = EkfNoise(wheel_var_per_m=0.0, wheel_floor_std_m=0.0, gyro_bias_walk_rad_s2=0.0)
+    ekf.predict(dl, dr, DT)
+    assert np.allclose(ekf.P, F_num @ P0 @ F_num.T, atol=1e-9)
+    ekf2 = WheelOdometryEkf(GEO, EkfNoise(wheel_var_per_m=0.0, wheel_floor_std_m=1e-3,
+                                          gyro_bias_walk_rad_s2=0.0), Pose2D(1.0, 2.0, 0.7))
+    ekf2.P = np.zeros((5, 5))
+    ekf2.predict(dl, dr, DT)
+    assert np.allclose(ekf2.P, G_num @ (1e-6 * np.eye(2)) @ G_num.T, atol=1e-9)
+
+
+def test_matches_filterpy_predict_and_gyro_update() -> None:
+    noise = EkfNoise(wheel_var_per_m=1e-3, gyro_std_rad_s=0.02)
+    ours = WheelOdometryEkf(GEO, noise, Pose2D(0.5, -0.2, 0.3))
+    fp = ExtendedKalmanFilter(dim_x=5, dim_z=1)
+    fp.x, fp.P = ours.x.copy(), ours.P.copy()
+    rng = np.random.default_rng(3)
+    H = np.array([[0.0, 0.0, 0.0, 1.0, 1.0]])
+    for _ in range(200):
+        dl, dr = rng.uniform(0.0, 0.3, size=2)
+        before_P = ours.P.copy()
+        ours.predict(dl, dr, DT)
+        # filterpy propagates P with F and the same process noise; x via the nonlinear model
+        F = _jacobian(fp.x, dl, dr)
+        fp.F = F
+        fp.Q = ours.P - F @ before_P @ F.T
+        fp.predict_x = lambda u=0, x=ours.x.copy(): setattr(fp, "x", x)  # type: ignore[method-assign]
+        fp.predict()
+        z = np.array([ours.x[3] + rng.normal(0, 0.02)])
+        ours.update_gyro(float(z[0]))
+        fp.update(z, lambda x: H, lambda x: H @ x, R=np.array([[0.02**2]]))
+        assert np.allclose(ours.x, fp.x, atol=1e-10)
+        assert np.allclose(ours.P, fp.P, atol=1e-12)
+
+
+def _jacobian(x: np.ndarray, dl: float, dr: float) -> np.ndarray:
+    r, b = GEO.wheel_radius_m, GEO.wheel_separation_m
+    ds, dpsi = r * (dl + dr) / 2, r * (dr - dl) / b
+    th = x[2] + dpsi / 2
+    F = np.eye(5)
+    F[0, 2], F[1, 2], F[3, 3] = -ds * math.sin(th), ds * math.cos(th), 0.0
+    return F
+
+
+def test_pose_update_matches_filterpy_with_wrapped_yaw() -> None:
+    ours = WheelOdometryEkf(GEO, EkfNoise(initial_yaw_std_rad=0.1), Pose2D(0.0, 0.0, math.radians(-179)))
+    fp = ExtendedKalmanFilter(dim_x=5, dim_z=3)
+    fp.x, fp.P = ours.x.copy(), ours.P.copy()
+    R = np.diag([1e-4, 1e-4, 1e-2])
+    z = np.array([0.001, -0.002, math.radians(179)])
+    H = np.zeros((3, 5))
+    H[0, 0] = H[1, 1] = H[2, 2] = 1.0
+
+    def residual(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        y = a - b
+        y[2] = wrap_angle(float(y[2]))
+        return y
+
+    assert ours.update_pose(*z, R)
+    fp.update(z, lambda x: H, lambda x: H @ x, R=R, residual=residual)
+    fp.x[2] = wrap_angle(float(fp.x[2]))
+    assert np.allclose(ours.x, fp.x, atol=1e-12)
+    assert np.allclose(ours.P, fp.P, atol=1e-14)
+    # the wrapped residual is 2°, so the estimate moved across ±180°, not around the circle
+    assert abs(wrap_angle(ours.x[2] - math.pi)) < math.radians(2)
+
+
+def test_mahalanobis_gate_rejects_outliers() -> None:
+    ekf = WheelOdometryEkf(GEO, EkfNoise(gyro_std_rad_s=0.01), Pose2D(0, 0, 0))
+    ekf.predict(0.1, 0.1, DT)
+    assert ekf.update_gyro(0.005)
+    x_before = ekf.x.copy()
+    assert not ekf.update_gyro(5.0)  # 5 rad/s while the wheels say straight: an outlier
+    assert ekf.rejected_updates == 1
+    assert ekf.last_mahalanobis2 > CHI2_999[1]
+    assert np.array_equal(ekf.x, x_before)
+    assert not ekf.update_pose(3.0, 0.0, 0.0, np.diag([1e-4, 1e-4, 1e-4]))
+    assert ekf.rejected_updates == 2
+
+
+def test_odometry_glitch_is_rejected_and_counted() -> None:
+    ekf = WheelOdometryEkf(GEO, EkfNoise(), Pose2D(0, 0, 0), max_wheel_step_rad=2.0)
+    assert not ekf.predict(500.0, 0.0, DT)
+    assert ekf.rejected_odometry == 1
+    assert ekf.x[:3] == pytest.approx([0.0, 0.0, 0.0])
+    assert ekf.P[0, 0] > 1e-4  # uncertainty grows by the motion it could not account for
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_non_finite_input_raises(bad: float) -> None:
+    ekf = WheelOdometryEkf(GEO, EkfNoise(), Pose2D(0, 0, 0))
+    with pytest.raises(ValueError, match="non-finite"):
+        ekf.predict(bad, 0.0, DT)
+    with pytest.raises(ValueError, match="non-finite"):
+        ekf.update_gyro(bad)
+
+
+def test_straight_and_turning_runs_match_ground_truth() -> None:
+    plant = DiffDrivePlant(PlantParams(), seed=0)
+    ekf = WheelOdometryEkf(GEO, EkfNoise(), Pose2D(0, 0, 0))
+    # 2 s straight at 0.5 m/s, a 90° turn on the spot, 1 s straight, then an arc
+    steps = drive(plant, ekf, [(10, 10, 2.0), (-5.236, 5.236, 0.9), (0, 0, 0.3), (10, 10, 1.0),
+                               (6, 10, 2.0), (0, 0, 0.5)])
+    errors = np.array([e for e, _ in steps])
+    assert np.max(np.hypot(errors[:, 0], errors[:, 1])) < 2e-3   # quantisation only
+    assert np.max(np.abs(errors[:, 2])) < 2e-3
+    x, y, _ = plant.pose
+    assert math.hypot(x, y) > 1.0  # it did go somewhere
+
+
+def test_noisy_run_error_within_the_covariance() -> None:
+    sigma = 0.3
+    plant = DiffDrivePlant(PlantParams(slip_std=sigma, slip_correlation_s=TAU), seed=1)
+    ekf = WheelOdometryEkf(GEO, EkfNoise(wheel_var_per_m=wheel_var(sigma)), Pose2D(0, 0, 0))
+    steps = drive(plant, ekf, [(10, 10, 4.0), (8, 10, 4.0)])
+    e, P = steps[-1]
+    assert e[:2] @ np.linalg.inv(P[:2, :2]) @ e[:2] < CHI2_999[2]
+    assert np.hypot(e[0], e[1]) < 0.5
+    assert np.hypot(e[0], e[1]) > 1e-3  # the slip did disturb the run
+
+
+def test_gyro_reduces_heading_error_under_slip() -> None:
+    # slowly varying slip (the plant's default 0.5 s patches): odometry drifts in heading, a
+    # gyro (a real one averages over its sample period, so use smooth slip here) does not
+    sigma, tau = 0.05, 0.5
+    odo_err, fused_err = [], []
+    for seed in range(8):
+        for use_gyro, out in ((False, odo_err), (True, fused_err)):
+            plant = DiffDrivePlant(PlantParams(slip_std=sigma, slip_correlation_s=tau, gyro_noise_std=0.005,
+                                               gyro_bias_rad_s=0.002), seed=seed)
+            ekf = WheelOdometryEkf(GEO, EkfNoise(wheel_var_per_m=2 * sigma**2 * tau * RIM_M_S,
+                                                 gyro_std_rad_s=0.005), Pose2D(0, 0, 0))
+            e, _ = drive(plant, ekf, [(10, 10, 3.0), (-5, 5, 1.0), (10, 10, 3.0)], gyro=use_gyro)[-1]
+            out.append(abs(e[2]))
+    assert np.mean(fused_err) < 0.5 * np.mean(odo_err)
+
+
+def test_nees_is_consistent_over_seeded_runs() -> None:
+    """Mean NEES over N runs of a 3-dof error must fall in the two-sided 99 % χ² interval of
+    χ²(3N)/N (the filter is neither over- nor under-confident)."""
+    sigma, n_runs = 0.3, 24
+    nees = []
+    for seed in range(n_runs):
+        plant = DiffDrivePlant(PlantParams(slip_std=sigma, slip_correlation_s=TAU), seed=100 + seed)
+        ekf = WheelOdometryEkf(GEO, EkfNoise(wheel_var_per_m=wheel_var(sigma), initial_pos_std_m=1e-4,
+                                             initial_yaw_std_rad=1e-4), Pose2D(0, 0, 0))
+        e, P = drive(plant, ekf, [(10, 10, 3.0), (8, 10, 3.0)])[-1]
+        nees.append(float(e @ np.linalg.inv(P) @ e))
+    mean = float(np.mean(nees))
+    # χ²(72) 0.5 % and 99.5 % quantiles are 45.4 and 104.0; divided by N = 24
+    assert 45.4 / n_runs < mean < 104.0 / n_runs, mean

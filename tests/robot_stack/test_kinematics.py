@@ -1,0 +1,82 @@
+"""Diff-drive kinematics and odometry, against hand-computed cases (r = 0.05 m, b = 0.30 m)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from robot_stack.kinematics import (
+    DiffDriveGeometry,
+    Pose2D,
+    WheelOdometry,
+    forward,
+    integrate,
+    inverse,
+    odometry_increment,
+    wrap_angle,
+)
+
+GEO = DiffDriveGeometry(wheel_radius_m=0.05, wheel_separation_m=0.30)
+
+
+def test_straight_line() -> None:
+    # both wheels at 10 rad/s: v = 0.05 * 10 = 0.5 m/s, no rotation
+    assert forward(GEO, 10.0, 10.0) == pytest.approx((0.5, 0.0))
+    assert inverse(GEO, 0.5, 0.0) == pytest.approx((10.0, 10.0))
+
+
+def test_pure_rotation_turns_left_for_positive_omega() -> None:
+    # ω = 1 rad/s on the spot: rims move at ±ω·b/2 = ±0.15 m/s → wheels ∓3 rad/s, right forward
+    left, right = inverse(GEO, 0.0, 1.0)
+    assert (left, right) == pytest.approx((-3.0, 3.0))
+    assert forward(GEO, left, right) == pytest.approx((0.0, 1.0))
+
+
+def test_arc() -> None:
+    # v = 0.3 m/s, ω = 1 rad/s → radius 0.3 m; left rim at r − b/2 = 0.15 m, right at 0.45 m
+    left, right = inverse(GEO, 0.3, 1.0)
+    assert left * GEO.wheel_radius_m == pytest.approx(0.15)
+    assert right * GEO.wheel_radius_m == pytest.approx(0.45)
+
+
+def test_odometry_quarter_circle_arc() -> None:
+    # Drive a quarter circle of radius 1 m to the left in 1000 steps: the left wheel travels
+    # (1 − 0.15)·π/2 m, the right (1 + 0.15)·π/2 m; the robot ends at (1, 1) facing +y.
+    n = 1000
+    dl = (1 - 0.15) * math.pi / 2 / GEO.wheel_radius_m / n
+    dr = (1 + 0.15) * math.pi / 2 / GEO.wheel_radius_m / n
+    odo = WheelOdometry(GEO)
+    for k in range(n + 1):
+        pose = odo.update((k * dl, k * dr))
+    assert (pose.x_m, pose.y_m) == pytest.approx((1.0, 1.0), abs=1e-6)
+    assert pose.yaw_rad == pytest.approx(math.pi / 2)
+    assert odo.distance_m == pytest.approx(math.pi / 2)
+
+
+def test_odometry_rotation_in_place_does_not_move() -> None:
+    ds, dyaw = odometry_increment(GEO, -math.pi, math.pi)  # wheels half a turn each, opposite
+    assert ds == pytest.approx(0.0)
+    assert dyaw == pytest.approx(2 * 0.05 * math.pi / 0.30)
+    assert integrate(Pose2D(1.0, 2.0, 0.0), ds, dyaw) == Pose2D(1.0, 2.0, pytest.approx(dyaw))
+
+
+def test_wrap_angle() -> None:
+    assert wrap_angle(3 * math.pi) == pytest.approx(math.pi)
+    assert wrap_angle(-math.pi) == pytest.approx(math.pi)
+    assert wrap_angle(-3 * math.pi / 2) == pytest.approx(math.pi / 2)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(-2, 2), st.floats(-5, 5))
+def test_inverse_then_forward_is_identity(v: float, w: float) -> None:
+    assert forward(GEO, *inverse(GEO, v, w)) == pytest.approx((v, w), abs=1e-9)
+
+
+def test_geometry_rejects_bad_values() -> None:
+    with pytest.raises(ValueError, match="wheel_radius_m"):
+        DiffDriveGeometry(0.0, 0.3)
+    with pytest.raises(ValueError, match="wheel_separation_m"):
+        DiffDriveGeometry(0.05, math.nan)

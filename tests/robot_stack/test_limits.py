@@ -1,0 +1,68 @@
+"""The speed/acceleration limiter: the last step before a wheel command."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from robot_stack.kinematics import DiffDriveGeometry, forward
+from robot_stack.limits import SpeedLimiter, TwistLimits, limit_twist, wheel_speeds
+
+GEO = DiffDriveGeometry(0.05, 0.30)
+LIM = TwistLimits(max_linear_speed_m_s=0.5, max_angular_speed_rad_s=2.0, max_linear_accel_m_s2=1.0,
+                  max_angular_accel_rad_s2=4.0, max_wheel_speed_rad_s=12.0)
+
+
+def test_speed_bounds() -> None:
+    assert limit_twist(LIM, 3.0, -9.0, 0.5, -2.0, 0.01) == pytest.approx((0.5, -2.0))
+
+
+def test_acceleration_bound_from_rest() -> None:
+    # 1 m/s² for 10 ms allows 0.01 m/s; 4 rad/s² allows 0.04 rad/s
+    assert limit_twist(LIM, 0.5, 2.0, 0.0, 0.0, 0.01) == pytest.approx((0.01, 0.04))
+    assert limit_twist(LIM, -0.5, -2.0, 0.0, 0.0, 0.01) == pytest.approx((-0.01, -0.04))
+
+
+def test_ramp_reaches_target_in_the_expected_time() -> None:
+    lim = SpeedLimiter(GEO, LIM)
+    ticks = 0
+    left = right = 0.0
+    while abs(forward(GEO, left, right)[0] - 0.5) > 1e-9:
+        left, right = lim(0.5, 0.0, 0.01)
+        ticks += 1
+    assert ticks == 50  # 0.5 m/s at 1 m/s² = 0.5 s = 50 ticks of 10 ms
+
+
+def test_wheel_bound_scales_both_wheels_and_keeps_curvature() -> None:
+    # v = 0.5, ω = 2 → wheels (4, 16) rad/s: the right exceeds 12, so both scale by 12/16
+    left, right = wheel_speeds(GEO, LIM, 0.5, 2.0)
+    assert (left, right) == pytest.approx((3.0, 12.0))
+    v, w = forward(GEO, left, right)
+    assert v / w == pytest.approx(0.5 / 2.0)
+
+
+def test_limiter_remembers_what_the_wheels_will_do() -> None:
+    lim = SpeedLimiter(GEO, TwistLimits(0.5, 2.0, 100.0, 100.0, 12.0))
+    lim(0.5, 2.0, 1.0)
+    assert (lim.last_v_m_s, lim.last_w_rad_s) == pytest.approx(forward(GEO, 3.0, 12.0))
+    lim.reset()
+    assert (lim.last_v_m_s, lim.last_w_rad_s) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_is_rejected_not_clamped(bad: float) -> None:
+    lim = SpeedLimiter(GEO, LIM)
+    with pytest.raises(ValueError, match="non-finite"):
+        lim(bad, 0.0, 0.01)
+    with pytest.raises(ValueError, match="non-finite"):
+        lim(0.0, bad, 0.01)
+    with pytest.raises(ValueError, match="non-finite"):
+        wheel_speeds(GEO, LIM, bad, 0.0)
+
+
+def test_bad_limits_and_dt() -> None:
+    with pytest.raises(ValueError, match="max_linear_speed_m_s"):
+        TwistLimits(0.0, 1.0, 1.0, 1.0, 1.0)
+    with pytest.raises(ValueError, match="dt_s"):
+        limit_twist(LIM, 0.1, 0.0, 0.0, 0.0, 0.0)
