@@ -14,6 +14,11 @@ What the loop pays per `publish()` call (µs, p50/p99 of single calls timed with
 Per tick: building and publishing the eight records a 100 Hz loop sends each tick.
 Delivery: end-to-end latency publisher → subscriber through loopback TCP (same process, both
 sessions real), and the rate the thread sustains flat out.
+Loop wake lateness at 100 Hz (ms after each absolute deadline) with no sink thread, with the
+sink at 8 records per tick, and with a 1,000-record burst every second: the publisher thread
+encodes JSON holding the GIL, so a backlog can delay the loop's wake-up by up to the
+interpreter's switch interval (5 ms by default). Run it on a quiet machine: other load on the
+cores shows up in every row alike.
 """
 
 from __future__ import annotations
@@ -205,12 +210,45 @@ def bench(n: int) -> dict[str, Any]:
     return results
 
 
+def loop_lateness(sink: Any, burst_every: int, burst: int, ticks: int) -> dict[str, float]:
+    """Wake lateness (ms) of a 100 Hz absolute-deadline loop that publishes 8 records a tick."""
+    record = pose(0.0)
+    late: list[float] = []
+    period = 0.01
+    deadline = time.monotonic() + period
+    for tick in range(ticks):
+        while (left := deadline - time.monotonic()) > 0:
+            time.sleep(left)
+        late.append((time.monotonic() - deadline) * 1e3)
+        for _ in range(burst if burst_every and tick % burst_every == 0 else 8):
+            sink.publish("pose", record)
+        deadline += period
+    late.sort()
+    p99 = late[int(0.99 * (len(late) - 1))]
+    return {"p50_ms": statistics.median(late), "p99_ms": p99, "max_ms": late[-1]}
+
+
+def bench_lateness(ticks: int) -> dict[str, Any]:
+    from robot_stack.telemetry.sink import NullSink
+
+    out: dict[str, Any] = {"switch_interval_s": sys.getswitchinterval()}
+    out["no_sink_thread"] = loop_lateness(NullSink(), 0, 8, ticks)
+    for name, every, burst in (("zenoh_sink_8_per_tick", 0, 8), ("zenoh_sink_1000_burst_per_s", 100, 1000)):
+        sink = ZenohSink("bench", listen=[free_endpoint()], queue_size=4096)
+        try:
+            out[name] = loop_lateness(sink, every, burst, ticks)
+        finally:
+            sink.close()
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     results = bench(2_000 if args.quick else 20_000)
+    results["loop_wake_lateness"] = bench_lateness(100 if args.quick else 500)
     if args.json:
         print(json.dumps(results))
         return 0
@@ -238,6 +276,11 @@ def main() -> int:
           f"received {flat['received']}")
     delivered, published = results["delivered_vs_published"]
     print(f"  paced phase: delivered {delivered} of {published} published")
+    lateness = results["loop_wake_lateness"]
+    print(f"100 Hz loop wake lateness (ms; switch interval {lateness['switch_interval_s'] * 1e3:.1f} ms)")
+    for name in ("no_sink_thread", "zenoh_sink_8_per_tick", "zenoh_sink_1000_burst_per_s"):
+        row = lateness[name]
+        print(f"  {name:48s} p50 {row['p50_ms']:8.3f}  p99 {row['p99_ms']:8.3f}  max {row['max_ms']:7.2f}")
     return 0
 
 

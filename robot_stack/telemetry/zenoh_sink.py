@@ -30,6 +30,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 THREAD_NAME = "rs-telemetry"
+BATCH = 24  # records encoded and sent between two GIL yields
+YIELD_S = 0.0002
 
 
 class TelemetryOpenError(UserInputError):
@@ -153,10 +155,15 @@ class ZenohSink:
         while True:
             self._queue.wait(self._latch_period_s)
             stopping = self._closing
-            for topic, record in self._queue.take_all():
+            for i, (topic, record) in enumerate(self._queue.take_all(), start=1):
                 self._send(topic, record)
                 if topic in self._latched_topics:
                     self._latched[topic] = record
+                if i % BATCH == 0 and not stopping:
+                    # Encoding holds the GIL. Working through a backlog, step aside between
+                    # batches so the control loop never waits for the GIL longer than one
+                    # batch takes (~0.3 ms), instead of up to the 5 ms switch interval.
+                    time.sleep(YIELD_S)
             now = time.monotonic()
             if now >= next_latch:
                 next_latch = now + self._latch_period_s
