@@ -7,7 +7,8 @@ Every peer searches the same graph: 8-connected, diagonal √2, no corner cuttin
 step needs both orthogonal neighbours free), octile heuristic:
 - robot_stack `astar()`: one query from scratch (the timed call includes padding the map).
 - robot_stack `GridGraph`: neighbour lists built once per map (untimed, like the networkx
-  graph), then `GridGraph.astar` per query. Same answers as `astar()`.
+  graph), then `GridGraph.astar` per query: same costs as `astar()`, canonical successor
+  pruning (see its module).
 - networkx: `nx.astar_path` on a `Graph` built once per map (graph construction not timed),
   heuristic = octile distance; cost = `nx.path_weight`.
 - pathfinding: `AStarFinder(diagonal_movement=only_when_no_obstacle)` (octile by default) on a
@@ -35,7 +36,7 @@ import numpy as np
 
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners import astar
-from robot_stack.navigation.planners.astar import GridGraph
+from robot_stack.navigation.planners.grid_graph import GridGraph
 from robot_stack.navigation.presets import random_map
 
 SQRT2 = math.sqrt(2.0)
@@ -130,26 +131,28 @@ def bench_set(name: str, queries: list[tuple[GridMap, Cell, Cell]], use_pf: bool
     times = {p: Timings() for p in PEERS}
     mismatches: list[str] = []
     last_map: GridMap | None = None
-    gg = g = pg = None
+    calls: dict[str, Callable[[Cell, Cell], float]] = {}
     for i, (grid, s, t) in enumerate(queries):
         if grid is not last_map:  # per-map structures are built once per map, untimed
             gg, g = GridGraph(grid, 8), nx_graph(grid)
-            pg = pf_grid(grid) if use_pf else None
+            calls = {"astar()": lambda a, b, grid=grid: astar(grid, a, b, 8).cost,
+                     "GridGraph": lambda a, b, gg=gg: gg.astar(a, b).cost,
+                     "networkx": lambda a, b, g=g: nx_query(g, a, b)}
+            if use_pf:
+                pg = pf_grid(grid)
+                calls["pathfinding"] = lambda a, b, pg=pg: pf_query(pg, a, b)
             last_map = grid
-        res, dt = timed(lambda grid=grid, s=s, t=t: astar(grid, s, t, 8))
-        times["astar()"].add(dt)
-        ref = float(res.cost)  # type: ignore[attr-defined]
+        # Rotate who goes first: the first call after building big structures runs on cold
+        # caches, and that penalty should fall on every implementation alike.
+        names = list(calls)
+        names = names[i % len(names):] + names[:i % len(names)]
         costs: dict[str, float] = {}
-        res2, dt = timed(lambda s=s, t=t, gg=gg: gg.astar(s, t))  # type: ignore[misc]
-        times["GridGraph"].add(dt)
-        costs["GridGraph"] = float(res2.cost)  # type: ignore[attr-defined]
-        cost_nx, dt = timed(lambda s=s, t=t, g=g: nx_query(g, s, t))
-        times["networkx"].add(dt)
-        costs["networkx"] = float(cost_nx)  # type: ignore[arg-type]
-        if use_pf:
-            cost_pf, dt = timed(lambda s=s, t=t, pg=pg: pf_query(pg, s, t))
-            times["pathfinding"].add(dt)
-            costs["pathfinding"] = float(cost_pf)  # type: ignore[arg-type]
+        for peer in names:
+            fn = calls[peer]
+            cost, dt = timed(lambda fn=fn, s=s, t=t: fn(s, t))
+            times[peer].add(dt)
+            costs[peer] = float(cost)  # type: ignore[arg-type]
+        ref = costs["astar()"]
         for peer, c in costs.items():
             same = (math.isinf(ref) and math.isinf(c)) or abs(c - ref) <= TOL
             if not same:

@@ -50,11 +50,14 @@ def test_astar_cost_equals_dijkstra_and_paths_are_valid(case: tuple[GridMap, Cel
     for conn in (4, 8):
         a, d = astar(grid, start, goal, conn), dijkstra(grid, start, goal, conn)
         assert a.found == d.found
-        assert GridGraph(grid, conn).astar(start, goal) == a  # the prebuilt form answers identically
+        pre = GridGraph(grid, conn).astar(start, goal)  # the prebuilt, canonically pruned form
+        assert pre.found == a.found
         if a.found:
             assert a.cost == pytest.approx(d.cost, abs=1e-9)
             assert assert_valid_path(grid, a.path, start, goal, conn) == pytest.approx(a.cost, abs=1e-9)
             assert assert_valid_path(grid, d.path, start, goal, conn) == pytest.approx(d.cost, abs=1e-9)
+            assert pre.cost == pytest.approx(d.cost, abs=1e-9)
+            assert assert_valid_path(grid, pre.path, start, goal, conn) == pytest.approx(pre.cost, abs=1e-9)
             assert a.expanded <= d.expanded
             # the geodesic field is the same shortest-path metric, from the goal's side
             assert geodesic_distance(grid, goal, conn)[start[1], start[0]] == pytest.approx(a.cost, abs=1e-9)

@@ -6,8 +6,9 @@ Every planner takes cells `(x, y)` (y from the bottom) on a `GridMap` and raises
 """
 
 from robot_stack.navigation.planners.anyangle import line_of_sight, smooth_path, smoothed_astar, theta_star
-from robot_stack.navigation.planners.astar import GridGraph, astar, dijkstra
+from robot_stack.navigation.planners.astar import astar, dijkstra
 from robot_stack.navigation.planners.geodesic import geodesic_distance
+from robot_stack.navigation.planners.grid_graph import GridGraph
 from robot_stack.navigation.planners.lattice import LatticeResult, lattice_plan
 from robot_stack.navigation.planners.replanning import ReplanningAStar
 from robot_stack.navigation.planners.result import PlanResult

@@ -11,9 +11,7 @@ hold) go on a LIFO stack and are expanded before the heap is touched, i.e. depth
 the goal direction, in the fixed neighbour order E, N, W, S, NE, NW, SW, SE; heap ties fall to
 the lower flat index. This "equal-f stack" also saves most heap operations on open maps.
 
-Two entry points: `astar(grid, ...)` for one query (no per-map set-up beyond padding), and
-`GridGraph(grid)` which precomputes each cell's neighbour list once, for many queries on one
-map (evaluation, benchmarks): the same answers, faster per query.
+For many queries on one map, `grid_graph.GridGraph` precomputes the neighbour lists once.
 """
 
 from __future__ import annotations
@@ -122,97 +120,6 @@ def _h(dx: int, dy: int, octile: bool) -> float:
     if octile:
         return max(dx, dy) + _R * min(dx, dy)
     return float(dx + dy)
-
-
-class GridGraph:
-    """A map's neighbour lists, built once, for many `astar` queries on the same map.
-
-    Building costs O(cells) Python work (about a millisecond per 1,000 cells); each query then
-    skips the free-cell and corner checks. Answers equal `astar(grid, ...)` exactly (same moves,
-    heuristic and tie-breaking). The map must not change; not thread-safe to build, safe to query.
-    """
-
-    def __init__(self, grid: GridMap, connectivity: int = 8) -> None:
-        check_connectivity(connectivity)
-        self.grid = grid
-        self.connectivity = connectivity
-        pg = PaddedGrid(grid)
-        self._pg = pg
-        free, stride = pg.free, pg.stride
-        self._cells = [(i % stride - 1, i // stride - 1) for i in range(pg.size)]
-        moves = [(m.offset, m.cost, m.side_a, m.side_b) for m in pg.moves(connectivity)]
-        # per flat index: ((j, cost, x_j, y_j), ...) with padded coordinates for the heuristic
-        self._nbrs: list[tuple[tuple[int, float, int, int], ...]] = [()] * pg.size
-        for i in np.flatnonzero(pg.free_array).tolist():
-            self._nbrs[i] = tuple(
-                (i + off, cost, (i + off) % stride, (i + off) // stride)
-                for off, cost, a, b in moves
-                if free[i + off] and (not a or (free[i + a] and free[i + b])))
-
-    def astar(self, start: Cell, goal: Cell) -> PlanResult:
-        """As `astar(self.grid, start, goal, self.connectivity)`. Raises UserInputError likewise."""
-        pg = self._pg
-        w, h, stride, free = pg.width, pg.height, pg.stride, pg.free
-        (sx, sy), (gx, gy) = start, goal
-        if not (0 <= sx < w and 0 <= sy < h and 0 <= gx < w and 0 <= gy < h):
-            check_endpoint(self.grid, start, "start")  # raises with the message
-            check_endpoint(self.grid, goal, "goal")
-        s, t = (sy + 1) * stride + sx + 1, (gy + 1) * stride + gx + 1
-        if not (free[s] and free[t]):
-            check_endpoint(self.grid, start, "start")
-            check_endpoint(self.grid, goal, "goal")
-        nbrs, octile = self._nbrs, self.connectivity == 8
-        r = _R if octile else 1.0  # octile or Manhattan, as in `astar`
-        gx, gy = gx + 1, gy + 1  # padded coordinates, as stored in the neighbour lists
-        n = pg.size
-        g = [INF] * n
-        parent = [-1] * n
-        closed = bytearray(n)
-        g[s] = 0.0
-        heap: list[tuple[float, int]] = []
-        stack = [s]
-        push, pop = stack.append, stack.pop
-        lim = _h(sx - goal[0], sy - goal[1], octile) + _TIE
-        expanded = 0
-        while True:
-            if stack:
-                i = pop()
-            elif heap:
-                f, i = heappop(heap)
-                lim = f + _TIE
-            else:
-                break
-            if closed[i]:
-                continue
-            closed[i] = 1
-            expanded += 1
-            if i == t:
-                break
-            gi = g[i]
-            for j, cost, hx, hy in nbrs[i]:
-                ng = gi + cost
-                if ng < g[j]:
-                    g[j] = ng
-                    parent[j] = i
-                    hx -= gx
-                    hy -= gy
-                    if hx < 0:
-                        hx = -hx
-                    if hy < 0:
-                        hy = -hy
-                    f = ng + (hx + r * hy if hx > hy else hy + r * hx)
-                    if f <= lim:
-                        push(j)
-                    else:
-                        heappush(heap, (f, j))
-        if not closed[t]:
-            return PlanResult(found=False, expanded=expanded)
-        cells, path, i = self._cells, [], t
-        while i != -1:
-            path.append(cells[i])
-            i = parent[i]
-        path.reverse()
-        return PlanResult(found=True, path=path, cost=g[t], expanded=expanded)
 
 
 def walk_back(pg: PaddedGrid, parent: list[int], end: int) -> list[Cell]:
