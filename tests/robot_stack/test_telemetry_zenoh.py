@@ -111,8 +111,9 @@ def test_config_rejects_bad_mode_and_a_client_with_nowhere_to_go():
 # ---- ZenohSink ------------------------------------------------------------------------------
 
 
-def test_every_topic_round_trips_peer_to_client(endpoint):
-    sink = ZenohSink("r1", listen=[endpoint])
+@pytest.mark.parametrize("mode", ["peer", "router"])
+def test_every_topic_round_trips_to_a_client(endpoint, mode):
+    sink = ZenohSink("r1", mode=mode, listen=[endpoint])
     received = Received(endpoint)
     try:
         assert isinstance(sink, TelemetrySink)
