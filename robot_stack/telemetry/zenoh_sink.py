@@ -68,22 +68,28 @@ class ZenohSink:
 
         self.robot_id = check_robot_id(robot_id)
         config = make_zenoh_config(mode, listen, connect, allow_non_loopback=allow_non_loopback)
+        self._queue = DropOldestQueue(queue_size)  # validates before anything is opened
         try:
             self._session: zenoh.Session = zenoh.open(config)
         except zenoh.ZError as exc:
             where = ", ".join([*(f"listen {e}" for e in listen), *(f"connect {e}" for e in connect)])
+            hint = ("is the router it connects to running?" if mode == "client"
+                    else "is another robot-stack run/demo using that port?")
+            reason = str(exc).split(" at ")[0].strip()  # zenoh appends its Rust source location
             raise TelemetryOpenError(
-                f"telemetry: cannot open a zenoh {mode} session ({where}): {str(exc).split(' at ')[0]} "
-                "(is another robot-stack run/demo using that port?)"
+                f"telemetry: cannot open a zenoh {mode} session ({where}): {reason} ({hint})"
             ) from None
-        self._queue = DropOldestQueue(queue_size)
         self._latched_topics = frozenset(latched_topics)
         self._latched: dict[str, Record] = {}
         self._latch_period_s = latch_period_s
         self._close_timeout_s = close_timeout_s
         self._publishers: dict[str, zenoh.Publisher] = {}
-        for topic in RECORD_TYPES:
-            self._publishers[topic] = self._declare(topic)
+        try:
+            for topic in RECORD_TYPES:
+                self._publishers[topic] = self._declare(topic)
+        except BaseException:
+            self._session.close()  # type: ignore[no-untyped-call]
+            raise
         self._published = 0
         self._errors = 0
         self._dropped_after_close = 0
