@@ -16,13 +16,14 @@ For many queries on one map, `grid_graph.GridGraph` precomputes the neighbour li
 
 from __future__ import annotations
 
+from functools import lru_cache
 from heapq import heappop, heappush
 
 import numpy as np
 from numpy.typing import NDArray
 
 from robot_stack.navigation.grid import Cell, GridMap
-from robot_stack.navigation.planners.layout import PaddedGrid
+from robot_stack.navigation.planners.layout import HEADINGS, PaddedGrid
 from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_connectivity, check_endpoint
 
 INF = float("inf")
@@ -57,15 +58,17 @@ def _search(grid: GridMap, start: Cell, goal: Cell, connectivity: int,
     if not (pg.free[s] and pg.free[t]):  # blocked only by extra_blocked (a mover)
         return PlanResult(found=False)
     free, stride = pg.free, pg.stride
-    # (offset, cost, side_a, side_b, dx, dy); side offsets are 0 for axis steps
-    moves = [(m.offset, m.cost, m.side_a, m.side_b, d[0], d[1])
-             for m, d in zip(pg.moves(connectivity), _DELTAS, strict=False)]
+    # A* (8-connected) expands canonical successors only (see `_successor_table`); Dijkstra, the
+    # independent reference, and 4-connected searches expand every neighbour.
+    prune = heuristic and connectivity == 8
+    table, sides = _successor_table(stride, connectivity)
     gx, gy = goal[0] + 1, goal[1] + 1
     # max(dx, dy) + r·min(dx, dy) is octile with r = √2 − 1 and Manhattan with r = 1.
     octile, hw, r = connectivity == 8, (1.0 if heuristic else 0.0), (_R if connectivity == 8 else 1.0)
     n = pg.size
     g = [INF] * n
     parent = [-1] * n
+    arrive = bytearray([_START]) * n
     closed = bytearray(n)
     g[s] = 0.0
     heap: list[tuple[float, int]] = []
@@ -88,7 +91,15 @@ def _search(grid: GridMap, start: Cell, goal: Cell, connectivity: int,
             break
         gi = g[i]
         yi, xi = divmod(i, stride)
-        for off, cost, side_a, side_b, dx, dy in moves:
+        k = arrive[i]
+        cand = table[k]
+        if k < _START and not k & 1:  # entered straight: add forced neighbours beside the run
+            back, (side1, forced1), (side2, forced2) = sides[k]
+            if free[i + side1] and not free[i + side1 - back]:
+                cand = cand + forced1
+            if free[i + side2] and not free[i + side2 - back]:
+                cand = cand + forced2
+        for off, cost, side_a, side_b, dx, dy, heading in cand:
             j = i + off
             if not free[j] or (side_a and not (free[i + side_a] and free[i + side_b])):
                 continue
@@ -97,6 +108,8 @@ def _search(grid: GridMap, start: Cell, goal: Cell, connectivity: int,
             if ng < g[j]:
                 g[j] = ng
                 parent[j] = i
+                if prune:
+                    arrive[j] = heading
                 hx, hy = xi + dx - gx, yi + dy - gy
                 if hx < 0:
                     hx = -hx
@@ -112,7 +125,55 @@ def _search(grid: GridMap, start: Cell, goal: Cell, connectivity: int,
     return PlanResult(found=True, path=walk_back(pg, parent, t), cost=g[t], expanded=expanded)
 
 
-_DELTAS = ((1, 0), (0, 1), (-1, 0), (0, -1), (1, 1), (-1, 1), (-1, -1), (1, -1))  # as PaddedGrid.moves
+_START = 8  # arrival "heading" of the start cell: every neighbour is a successor
+_Move = tuple[int, float, int, int, int, int, int]  # offset, cost, side_a, side_b, dx, dy, heading
+_Sides = tuple[int, tuple[int, tuple[_Move, ...]], tuple[int, tuple[_Move, ...]]]
+
+
+@lru_cache(maxsize=64)
+def _successor_table(stride: int, connectivity: int) -> tuple[tuple[tuple[_Move, ...], ...],
+                                                               tuple[_Sides, ...]]:
+    """Canonical successors per arrival heading (Sturtevant & Rabin 2016, the ordering behind
+    jump point search), for the no-corner-cutting 8-connected grid:
+
+    - entered diagonally along (dx, dy): continue along (dx, 0), (0, dy) and (dx, dy);
+    - entered straight along d: continue along d; plus, for a side s whose cell is free while
+      the cell behind it (s − d) is blocked, along s and d + s ("forced" neighbours): no other
+      path of equal cost reaches them;
+    - the start (index 8): every neighbour.
+
+    Returns (table, sides): table[k] the fixed successors for arrival heading k, and for a
+    straight k, sides[k] = (offset of d, (offset of s1, forced moves), (offset of s2, ...)).
+    Every pruned neighbour is reached at no greater cost through the cell's predecessor, so
+    A* stays exact (the tests check it against Dijkstra).
+    """
+    def move(h: int) -> _Move:
+        dx, dy = HEADINGS[h]
+        diag = bool(dx and dy)
+        return (dx + dy * stride, SQRT2 if diag else 1.0, dx if diag else 0, dy * stride if diag else 0,
+                dx, dy, h)
+
+    headings = range(0, 8, 1 if connectivity == 8 else 2)
+    everything = tuple(move(h) for h in headings)
+    table: list[tuple[_Move, ...]] = []
+    sides: list[_Sides] = []
+    for k in range(8):
+        dx, dy = HEADINGS[k]
+        if connectivity == 4:
+            table.append(everything)
+        elif dx and dy:
+            table.append((move(HEADINGS.index((dx, 0))), move(HEADINGS.index((0, dy))), move(k)))
+        else:
+            table.append((move(k),))
+        if dx and dy:
+            sides.append((0, (0, ()), (0, ())))  # diagonal arrivals have no forced neighbours
+            continue
+        perp = ((0, 1), (0, -1)) if dx else ((1, 0), (-1, 0))
+        forced = [(sx + sy * stride, (move(HEADINGS.index((sx, sy))),
+                                      move(HEADINGS.index((dx + sx, dy + sy))))) for sx, sy in perp]
+        sides.append((dx + dy * stride, forced[0], forced[1]))
+    table.append(everything)
+    return tuple(table), tuple(sides)
 
 
 def _h(dx: int, dy: int, octile: bool) -> float:
