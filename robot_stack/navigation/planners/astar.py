@@ -8,8 +8,13 @@ leaves the open list its cost is optimal.
 Ties are broken deterministically (same inputs, same path): nodes whose f equals the current
 minimum f (to 1e-9; distinct path costs a + b√2 differ by far more on any grid this code can
 hold) go on a LIFO stack and are expanded before the heap is touched, i.e. depth first along
-the goal direction, in the fixed neighbour order E, N, W, S, NE, NW, SW, SE; heap ties fall to
+the goal direction, neighbours in compass order from east counter-clockwise; heap ties fall to
 the lower flat index. This "equal-f stack" also saves most heap operations on open maps.
+
+8-connected A* expands only canonical successors (`_successor_table`): the neighbours no other
+path of equal cost reaches, as in jump point search without the jumps. That prunes about two
+thirds of the neighbour checks and changes no cost. Dijkstra expands every neighbour, so it
+stays an independent reference for A*'s optimality.
 
 For many queries on one map, `grid_graph.GridGraph` precomputes the neighbour lists once.
 """
