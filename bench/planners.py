@@ -129,17 +129,22 @@ OURS = PEERS[:2]
 
 def bench_set(name: str, queries: list[tuple[GridMap, Cell, Cell]], use_pf: bool) -> dict[str, object]:
     times = {p: Timings() for p in PEERS}
+    builds = {p: Timings() for p in PEERS[1:]}
     mismatches: list[str] = []
     last_map: GridMap | None = None
     calls: dict[str, Callable[[Cell, Cell], float]] = {}
     for i, (grid, s, t) in enumerate(queries):
         if grid is not last_map:  # per-map structures are built once per map, untimed
-            gg, g = GridGraph(grid, 8), nx_graph(grid)
+            gg, dt = timed(lambda grid=grid: GridGraph(grid, 8))
+            builds["GridGraph"].add(dt)
+            g, dt = timed(lambda grid=grid: nx_graph(grid))
+            builds["networkx"].add(dt)
             calls = {"astar()": lambda a, b, grid=grid: astar(grid, a, b, 8).cost,
                      "GridGraph": lambda a, b, gg=gg: gg.astar(a, b).cost,
                      "networkx": lambda a, b, g=g: nx_query(g, a, b)}
             if use_pf:
-                pg = pf_grid(grid)
+                pg, dt = timed(lambda grid=grid: pf_grid(grid))
+                builds["pathfinding"].add(dt)
                 calls["pathfinding"] = lambda a, b, pg=pg: pf_query(pg, a, b)
             last_map = grid
         # Rotate who goes first: the first call after building big structures runs on cold
@@ -157,7 +162,8 @@ def bench_set(name: str, queries: list[tuple[GridMap, Cell, Cell]], use_pf: bool
             same = (math.isinf(ref) and math.isinf(c)) or abs(c - ref) <= TOL
             if not same:
                 mismatches.append(f"{name} query {i} {s}->{t}: {peer} cost {c} != astar() {ref}")
-    row: dict[str, object] = {"set": name, "queries": len(queries), "mismatches": mismatches}
+    row: dict[str, object] = {"set": name, "queries": len(queries), "mismatches": mismatches,
+                              "build_median_us": {p: b.median() for p, b in builds.items() if b.us}}
     for peer in PEERS:
         if times[peer].us:
             row[f"{peer}_median_us"] = times[peer].median()
@@ -196,7 +202,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--maps", type=int, default=1000, help="random 30x30/100-obstacle maps (one query each)")
     ap.add_argument("--large-size", type=int, default=512, help="side of the large map (density 0.2)")
-    ap.add_argument("--large-queries", type=int, default=5, help="queries on the large map")
+    ap.add_argument("--large-queries", type=int, default=20, help="queries on the large map")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="100 maps and a 256x256 map with 3 queries")
     ap.add_argument("--no-pathfinding", action="store_true",
@@ -229,6 +235,10 @@ def main() -> int:
                                                                                             strict=True))
                 print(f"{label[0]:<16}{label[1]:>8}  {peer:<14}{r[f'{peer}_median_us']:>12.1f}"
                       f"{r[f'{peer}_p99_us']:>12.1f}{cells}")
+        for r in rows:
+            built: dict[str, float] = r["build_median_us"]  # type: ignore[assignment]
+            print(f"per-map set-up, untimed above ({r['set']}, median µs): "
+                  + ", ".join(f"{p} {v:.0f}" for p, v in built.items()))
         print("costs: " + ("all peers agree on every query" if not failed else f"{len(failed)} MISMATCHES"))
     if failed:
         for m in failed[:20]:
