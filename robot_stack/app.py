@@ -347,7 +347,7 @@ def run_mission(rt: Runtime, planned: list[Cell] | None = None, handle_signals: 
         with signals:
             rt.driver.open()
             rt.driver.enable()
-            rt.sink.publish("mission", mission_record(rt, rt.loop.clock.now(), planned or []))
+            loop.publish("mission", mission_record(rt, rt.loop.clock.now(), planned or []))
             return loop.run()
     finally:
         rt.driver.stop()

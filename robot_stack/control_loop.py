@@ -30,7 +30,7 @@ from robot_stack.kinematics import DiffDriveGeometry
 from robot_stack.limits import SpeedLimiter
 from robot_stack.navigation.trajectory import RobotParams
 from robot_stack.navigator import BlockedAction, Decision, Navigator
-from robot_stack.safety import StopCause, all_finite, check_feedback
+from robot_stack.safety import NonFiniteError, StopCause, all_finite, check_feedback
 from robot_stack.telemetry.records import (
     ActionRecord,
     CmdRecord,
@@ -143,7 +143,7 @@ class ControlLoop:
         self._last_decision_s = self._t0
         deadline = self._t0
         cause, reason = StopCause.EXCEPTION, "loop did not start"
-        self._publish("event", EventRecord(t_s=self._t0, kind="armed", reason="control loop started"))
+        self.publish("event", EventRecord(t_s=self._t0, kind="armed", reason="control loop started"))
         try:
             while True:
                 clock.sleep_until(deadline)
@@ -155,6 +155,8 @@ class ControlLoop:
                     cause, reason = stop
                     break
                 timing.ticks += 1
+                if self.on_tick is not None:
+                    self.on_tick(self)  # part of the tick's work: its time counts
                 end = clock.now()
                 compute = end - start
                 timing.compute_s.append(compute)
@@ -167,13 +169,11 @@ class ControlLoop:
                     timing.deadline_misses += missed
                     deadline += missed * self.period_s
                 period = start - self._last_tick_s if self._last_tick_s is not None else self.period_s
-                self._publish("loop", LoopRecord(
+                self.publish("loop", LoopRecord(
                     t_s=start, tick=timing.ticks, period_s=period, compute_s=compute,
                     overruns=timing.overruns, deadline_misses=timing.deadline_misses,
                     jitter_s=abs(period - self.period_s), telemetry_dropped=self._dropped()))
                 self._last_tick_s = start
-                if self.on_tick is not None:
-                    self.on_tick(self)
         except (KeyboardInterrupt, SystemExit) as exc:
             cause, reason = StopCause.SIGNAL, type(exc).__name__
             raise
@@ -195,6 +195,8 @@ class ControlLoop:
             return StopCause.DRIVER_FAULT, f"driver error: {exc}"
         except BlockedAction as exc:
             return StopCause.BLOCKED_ACTION, str(exc)
+        except NonFiniteError as exc:
+            return StopCause.NON_FINITE, str(exc)
         except Exception as exc:
             log.exception("exception in control tick")
             return StopCause.EXCEPTION, f"{type(exc).__name__}: {exc}"
@@ -203,7 +205,7 @@ class ControlLoop:
         if now - self._t0 > self.safety.max_duration_s:
             return StopCause.TIME_LIMIT, f"mission exceeded {self.safety.max_duration_s} s"
         states = self.driver.read_wheel_states()
-        self._publish("wheels", WheelsRecord(t_s=now, positions_rad=states.positions_rad,
+        self.publish("wheels", WheelsRecord(t_s=now, positions_rad=states.positions_rad,
                                              velocities_rad_s=states.velocities_rad_s, stamp_s=states.stamp_s,
                                              faults=states.faults))
         bad = check_feedback(states, now, self.safety.feedback_timeout_s)
@@ -214,11 +216,11 @@ class ControlLoop:
         if not all_finite((pose.x_m, pose.y_m, pose.yaw_rad, *estimate.covariance)):
             return StopCause.NON_FINITE, f"non-finite pose estimate {estimate}"
         cell = self.navigator.grid.world_to_cell(pose.x_m, pose.y_m)
-        self._publish("pose", PoseRecord(t_s=now, x_m=pose.x_m, y_m=pose.y_m, yaw_rad=pose.yaw_rad,
+        self.publish("pose", PoseRecord(t_s=now, x_m=pose.x_m, y_m=pose.y_m, yaw_rad=pose.yaw_rad,
                                          covariance=estimate.covariance, cell=cell))
         if self.ground_truth is not None:
             gx, gy, gyaw = self.ground_truth()
-            self._publish("ground_truth", GroundTruthRecord(t_s=now, x_m=gx, y_m=gy, yaw_rad=gyaw))
+            self.publish("ground_truth", GroundTruthRecord(t_s=now, x_m=gx, y_m=gy, yaw_rad=gyaw))
 
         v, w, decision = self.navigator.step(pose, now)
         if decision is not None:
@@ -232,10 +234,13 @@ class ControlLoop:
         dt = self.period_s
         req_l, req_r = (v - w * self.geometry.wheel_separation_m / 2) / self.geometry.wheel_radius_m, \
                        (v + w * self.geometry.wheel_separation_m / 2) / self.geometry.wheel_radius_m
-        left, right = self.limiter(v, w, dt)
+        try:
+            left, right = self.limiter(v, w, dt)
+        except ValueError as exc:
+            raise NonFiniteError(str(exc)) from None
         self.driver.command_wheel_speeds(left, right)
         self.last_sent = (left, right)
-        self._publish("cmd", CmdRecord(t_s=now, left_rad_s=left, right_rad_s=right,
+        self.publish("cmd", CmdRecord(t_s=now, left_rad_s=left, right_rad_s=right,
                                        requested_left_rad_s=req_l, requested_right_rad_s=req_r,
                                        limited=abs(left - req_l) > 1e-9 or abs(right - req_r) > 1e-9))
         self._account(dt)
@@ -260,7 +265,7 @@ class ControlLoop:
 
     def _on_decision(self, decision: Decision) -> None:
         self._last_decision_s = decision.t_s
-        self._publish("action", ActionRecord(t_s=decision.t_s, index=decision.action, name=decision.name,
+        self.publish("action", ActionRecord(t_s=decision.t_s, index=decision.action, name=decision.name,
                                              q_values=decision.q_values))
 
     def _account(self, dt: float) -> None:
@@ -280,17 +285,17 @@ class ControlLoop:
         self.navigator.executor.abort()
         self.last_sent = (0.0, 0.0)
         now = self.clock.now()
-        self._publish("cmd", CmdRecord(t_s=now, left_rad_s=0.0, right_rad_s=0.0, requested_left_rad_s=0.0,
+        self.publish("cmd", CmdRecord(t_s=now, left_rad_s=0.0, right_rad_s=0.0, requested_left_rad_s=0.0,
                                        requested_right_rad_s=0.0, limited=True))
         kind = "goal_reached" if cause is StopCause.GOAL_REACHED else (
             "estop" if cause is StopCause.ESTOP else "fault" if cause in (
                 StopCause.DRIVER_FAULT, StopCause.DRIVER_TIMEOUT) else "stopped")
-        self._publish("event", EventRecord(t_s=now, kind=kind, reason=f"{cause.value}: {reason}"))
-        self._publish("driver", DriverRecord(t_s=now, state="stopped", faults=()))
+        self.publish("event", EventRecord(t_s=now, kind=kind, reason=f"{cause.value}: {reason}"))
+        self.publish("driver", DriverRecord(t_s=now, state="stopped", faults=()))
         self._publish_objectives(now)
 
     def _publish_objectives(self, now: float) -> None:
-        self._publish("objectives", ObjectivesRecord(t_s=now, distance_m=self.distance_m, energy=self.energy,
+        self.publish("objectives", ObjectivesRecord(t_s=now, distance_m=self.distance_m, energy=self.energy,
                                                      time_s=now - self._t0))
 
     def _dropped(self) -> int:
@@ -300,7 +305,8 @@ class ControlLoop:
             self.telemetry_errors += 1
             return -1
 
-    def _publish(self, topic: str, record: Record) -> None:
+    def publish(self, topic: str, record: Record) -> None:
+        """Hand a record to the sink; a sink that raises is counted, never propagated."""
         try:
             self.sink.publish(topic, record)
         except Exception:  # a sink must never raise; if one does, count it and keep driving

@@ -27,6 +27,7 @@ from robot_stack.errors import UserInputError
 from robot_stack.navigation.actions import HEADING_DELTAS, ActionSet
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.observation import ObservationSpec
+from robot_stack.safety import NonFiniteError
 
 if TYPE_CHECKING:
     import onnxruntime
@@ -128,7 +129,7 @@ class OnnxPolicy:
     def act(self, observation: Observation) -> int:
         q = self.q_values(observation.vector)
         if not np.all(np.isfinite(q)):
-            raise ValueError(f"policy produced non-finite Q-values {q.tolist()}")
+            raise NonFiniteError(f"policy produced non-finite Q-values {q.tolist()}")
         self._q = tuple(float(v) for v in q)
         return int(np.argmax(q))
 

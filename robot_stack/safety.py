@@ -28,6 +28,10 @@ class StopCause(StrEnum):
     DECISION_TIMEOUT = "decision_timeout"  # one action took longer than max_decision_s
 
 
+class NonFiniteError(ValueError):
+    """A NaN or infinity where a number was needed (a policy's output, an estimate, a command)."""
+
+
 def all_finite(values: Iterable[float]) -> bool:
     return all(math.isfinite(v) for v in values)
 

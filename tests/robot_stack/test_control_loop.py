@@ -1,0 +1,254 @@
+"""The control loop on the real in-process simulated drive (SimMotorDriver on the plant), with a
+fake clock: every stop cause stops the wheels, timing is measured, overruns are never caught up,
+and what the loop publishes as `cmd` is what the drive received."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+from pathlib import Path
+from typing import Any
+
+import pytest
+from runtime_support import room_file, small_config, warm_onnxruntime, write_tiny_artifact
+
+from robot_stack.app import Runtime, build_runtime, run_mission
+from robot_stack.clock import FakeClock
+from robot_stack.control_loop import ControlLoop
+from robot_stack.policy import Observation, PolicySpec
+from robot_stack.safety import StopCause
+from robot_stack.telemetry import CmdRecord, LoopRecord, MemorySink
+
+__all__ = ["room_file", "warm_onnxruntime"]  # fixtures, imported
+
+
+def make(room_file: Path, on_tick: Any = None, policy: Any = None, sink: Any = None,
+         **sections: dict[str, object]) -> tuple[Runtime, FakeClock]:
+    clock = FakeClock(100.0)
+    cfg = small_config(room_file, **sections)
+    rt = build_runtime(cfg, clock=clock, sink=sink or MemorySink(), policy=policy, on_tick=on_tick)
+    return rt, clock
+
+
+def plant_of(rt: Runtime) -> Any:
+    return rt.context.plant
+
+
+def assert_wheels_stopped(rt: Runtime) -> None:
+    plant = plant_of(rt)
+    assert plant.wheel_targets_rad_s() == (0.0, 0.0)
+    plant.step(1.0)  # the wheels spin down on their own lag once the targets are zero
+    assert max(abs(v) for v in plant.wheel_velocities_rad_s()) < 1e-3
+
+
+def test_reaches_the_goal_and_stops_at_its_centre(room_file: Path) -> None:
+    rt, _ = make(room_file)
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.GOAL_REACHED
+    x, y, _ = plant_of(rt).pose
+    gx, gy = rt.grid.cell_center((6, 4))
+    assert math.hypot(x - gx, y - gy) < 0.03
+    est = result.estimate
+    assert est is not None and math.hypot(est.pose.x_m - x, est.pose.y_m - y) < 0.01
+    assert result.overruns == 0 and result.deadline_misses == 0
+    assert result.decisions == 10  # the 4-connected shortest path around the wall has 10 moves
+    assert 5.0 < result.duration_s < 30.0
+    assert result.ticks == pytest.approx(result.duration_s * 100, abs=2)
+    assert_wheels_stopped(rt)
+
+
+def test_published_cmd_is_what_the_drive_received(room_file: Path) -> None:
+    checked = []
+
+    def on_tick(loop: ControlLoop) -> None:
+        last = loop.sink.last("cmd")  # type: ignore[attr-defined]
+        assert isinstance(last, CmdRecord)
+        assert (last.left_rad_s, last.right_rad_s) == plant_of(rt).wheel_targets_rad_s()
+        assert (last.left_rad_s, last.right_rad_s) == loop.last_sent
+        checked.append(last.limited)
+
+    rt, _ = make(room_file, on_tick=on_tick)
+    run_mission(rt, handle_signals=False)
+    assert len(checked) > 500 and any(checked) and not all(checked)
+    sink = rt.sink
+    assert isinstance(sink, MemorySink)
+    final = sink.records("cmd")[-1]
+    assert isinstance(final, CmdRecord) and (final.left_rad_s, final.right_rad_s) == (0.0, 0.0)
+    topics = {t for t, _ in sink.items()}
+    assert {"pose", "wheels", "cmd", "action", "loop", "objectives", "event", "driver", "mission",
+            "ground_truth"} <= topics
+
+
+def test_overruns_are_counted_and_never_caught_up(room_file: Path) -> None:
+    def on_tick(loop: ControlLoop) -> None:
+        if loop.timing.ticks % 100 == 0:
+            loop.clock.advance(0.025)  # type: ignore[attr-defined]  # this tick's work takes 25 ms
+
+    rt, _ = make(room_file, on_tick=on_tick)
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.GOAL_REACHED
+    slow = result.ticks // 100
+    assert result.overruns == slow
+    assert result.deadline_misses == 2 * slow  # 25 ms past a 10 ms deadline skips two deadlines
+    periods = list(rt.loop.timing.periods_s)
+    assert min(periods) == pytest.approx(0.01)           # no burst of short ticks to catch up
+    assert max(periods) == pytest.approx(0.03)           # the late tick starts on the next deadline
+    loops = [r for r in rt.sink.records("loop") if isinstance(r, LoopRecord)]  # type: ignore[attr-defined]
+    assert loops[-1].overruns == slow
+
+
+def _stop_after(ticks: int, action: Any) -> Any:
+    def on_tick(loop: ControlLoop) -> None:
+        if loop.timing.ticks == ticks:
+            action(loop)
+    return on_tick
+
+
+def test_estop_request_stops_the_wheels(room_file: Path) -> None:
+    rt, _ = make(room_file, on_tick=_stop_after(150, lambda loop: loop.request_stop(StopCause.ESTOP, "button")))
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.ESTOP and result.reason == "button"
+    assert result.ticks == 150
+    assert_wheels_stopped(rt)
+
+
+def test_sigint_and_sigterm_stop_the_wheels_before_returning(room_file: Path) -> None:
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        rt, _ = make(room_file, on_tick=_stop_after(120, lambda loop, s=sig: os.kill(os.getpid(), s)))
+        previous = signal.getsignal(sig)
+        result = run_mission(rt)
+        assert result.cause is StopCause.SIGNAL and result.reason == sig.name
+        assert signal.getsignal(sig) is previous  # handlers restored
+        assert_wheels_stopped(rt)
+
+
+def test_exception_in_a_tick_stops_the_wheels(room_file: Path) -> None:
+    class Broken:
+        def __init__(self, inner: Any) -> None:
+            self.inner, self.calls = inner, 0
+
+        @property
+        def spec(self) -> PolicySpec:
+            return self.inner.spec  # type: ignore[no-any-return]
+
+        @property
+        def last_q_values(self) -> tuple[float, ...]:
+            return ()
+
+        def act(self, observation: Observation) -> int:
+            self.calls += 1
+            if self.calls == 4:
+                raise RuntimeError("policy bug")
+            return int(self.inner.act(observation))
+
+    rt0, _ = make(room_file)
+    rt, _ = make(room_file, policy=Broken(rt0.policy))
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.EXCEPTION and "policy bug" in result.reason
+    assert_wheels_stopped(rt)
+
+
+def test_non_finite_feedback_stops_the_wheels(room_file: Path) -> None:
+    rt, _ = make(room_file, on_tick=_stop_after(200, lambda loop: plant_of(rt).glitch_encoder("left", math.nan)))
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.NON_FINITE
+    assert result.ticks == 200
+    assert_wheels_stopped(rt)
+
+
+@pytest.mark.usefixtures("warm_onnxruntime")
+def test_non_finite_policy_output_stops_the_wheels(room_file: Path, tmp_path: Path) -> None:
+    from robot_stack.policy import load_onnx_policy
+
+    artifact = write_tiny_artifact(tmp_path / "nan-policy", nan=True)
+    cfg = small_config(room_file, policy={"kind": "onnx", "artifact": str(artifact), "golden_check": False})
+    policy = load_onnx_policy(artifact, cfg)
+    rt, _ = make(room_file, policy=policy)
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.NON_FINITE and "non-finite Q-values" in result.reason
+    assert_wheels_stopped(rt)
+
+
+@pytest.mark.parametrize(("fault", "name"), [
+    (lambda plant: plant.set_stuck("left", True), "CURRENT_LIMIT_VIOLATION"),
+    (lambda plant: plant.set_bus_voltage(9.0), "DC_BUS_UNDER_VOLTAGE"),
+])
+def test_driver_faults_stop_the_wheels(room_file: Path, fault: Any, name: str) -> None:
+    rt, _ = make(room_file, on_tick=_stop_after(100, lambda loop: fault(plant_of(rt))))
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.DRIVER_FAULT and name in result.reason
+    assert_wheels_stopped(rt)
+
+
+def test_a_hung_loop_is_stopped_by_the_drive_watchdog(room_file: Path) -> None:
+    """Stale commands: the loop hangs for 1 s (longer than the 0.5 s drive watchdog). The drive
+    stops the wheels by itself; the loop then sees the latched fault and stops too."""
+    seen = {}
+
+    def hang(loop: ControlLoop) -> None:
+        plant = plant_of(rt)
+        assert max(abs(v) for v in plant.wheel_targets_rad_s()) > 1.0  # moving
+        loop.clock.advance(1.0)  # type: ignore[attr-defined]
+        plant.advance_to(plant.t_s + 0.0)
+        seen["targets_after_hang"] = None
+
+    rt, _ = make(room_file, on_tick=_stop_after(150, hang))
+    driver = rt.driver
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.DRIVER_FAULT and "WATCHDOG_TIMER_EXPIRED" in result.reason
+    assert "WATCHDOG_TIMER_EXPIRED" in driver.faults  # type: ignore[attr-defined]
+    assert_wheels_stopped(rt)
+
+
+def test_time_limit_stops_the_wheels(room_file: Path) -> None:
+    rt, _ = make(room_file, mission={"max_duration_s": 1.5})
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.TIME_LIMIT
+    assert_wheels_stopped(rt)
+
+
+def test_a_policy_driving_into_a_wall_is_stopped(room_file: Path) -> None:
+    class Left:
+        def __init__(self, spec: PolicySpec) -> None:
+            self.spec = spec
+            self.last_q_values = ()
+
+        def act(self, observation: Observation) -> int:
+            return self.spec.action_set.names.index("left")
+
+    rt0, _ = make(room_file)
+    rt, _ = make(room_file, policy=Left(rt0.policy.spec))
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.BLOCKED_ACTION and "(-1, 0)" in result.reason
+    assert_wheels_stopped(rt)
+
+
+def test_telemetry_that_raises_never_stops_the_loop(room_file: Path) -> None:
+    class Broken(MemorySink):
+        def publish(self, topic: str, record: Any) -> None:
+            raise OSError("network down")
+
+    rt, _ = make(room_file, sink=Broken())
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.GOAL_REACHED
+    assert result.telemetry_errors > 1000
+
+
+def test_goals_are_visited_in_order(room_file: Path) -> None:
+    rt, _ = make(room_file, mission={"goals": [[4, 0], [0, 5], [6, 4]]})
+    visited = []
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.GOAL_REACHED
+    for d in rt.navigator.history:
+        if d.cell in ((4, 0), (0, 5)) and d.cell not in visited:
+            visited.append(d.cell)
+    assert visited == [(4, 0), (0, 5)]
+
+
+def test_simulated_moving_obstacles_are_avoided(room_file: Path) -> None:
+    rt, _ = make(room_file, mission={"obstacle_source": "simulated", "moving_obstacles": 3, "obstacle_seed": 4})
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.GOAL_REACHED
+    movers_seen = any(rt.navigator.obstacles.cells() for _ in [0])
+    assert movers_seen
