@@ -22,7 +22,7 @@ are used unless --start/--goal are given.
 planners:
   astar     shortest grid path (octile heuristic, no corner cutting)
   dijkstra  the same optimum without a heuristic (a reference)
-  theta     any-angle path (Theta*): straight legs between waypoints
+  theta     any-angle path (Theta*): straight legs between waypoints (ignores --connectivity)
   lattice   the cheapest differential-drive plan: heading-aware, minimises
             distance + time + energy of the trajectory (rotate in place, drive straight)
 The path is then driven by the trajectory model (default robot: v_max 0.5 m/s, a_max 1 m/s²,

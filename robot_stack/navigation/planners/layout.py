@@ -38,6 +38,8 @@ class PaddedGrid:
     """Free-cell lookup over the padded, flattened map (see module docstring)."""
 
     def __init__(self, grid: GridMap, extra_blocked: NDArray[np.bool_] | None = None) -> None:
+        if extra_blocked is not None and extra_blocked.shape != grid.occupied.shape:
+            raise ValueError(f"extra_blocked has shape {extra_blocked.shape}, the map {grid.occupied.shape}")
         occ = grid.occupied if extra_blocked is None else (grid.occupied | extra_blocked)
         self.width = grid.width
         self.height = grid.height
