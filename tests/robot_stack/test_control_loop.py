@@ -50,8 +50,10 @@ def test_reaches_the_goal_and_stops_at_its_centre(room_file: Path) -> None:
     gx, gy = rt.grid.cell_center((6, 4))
     assert math.hypot(x - gx, y - gy) < 0.03
     est = result.estimate
-    assert est is not None and math.hypot(est.pose.x_m - x, est.pose.y_m - y) < 0.01
-    assert result.overruns == 0 and result.deadline_misses == 0
+    assert est is not None
+    assert math.hypot(est.pose.x_m - x, est.pose.y_m - y) < 0.01
+    assert result.overruns == 0
+    assert result.deadline_misses == 0
     assert result.decisions == 10  # the 4-connected shortest path around the wall has 10 moves
     assert 5.0 < result.duration_s < 30.0
     assert result.ticks == pytest.approx(result.duration_s * 100, abs=2)
@@ -70,11 +72,14 @@ def test_published_cmd_is_what_the_drive_received(room_file: Path) -> None:
 
     rt, _ = make(room_file, on_tick=on_tick)
     run_mission(rt, handle_signals=False)
-    assert len(checked) > 500 and any(checked) and not all(checked)
+    assert len(checked) > 500
+    assert any(checked)
+    assert not all(checked)
     sink = rt.sink
     assert isinstance(sink, MemorySink)
     final = sink.records("cmd")[-1]
-    assert isinstance(final, CmdRecord) and (final.left_rad_s, final.right_rad_s) == (0.0, 0.0)
+    assert isinstance(final, CmdRecord)
+    assert (final.left_rad_s, final.right_rad_s) == (0.0, 0.0)
     topics = {t for t, _ in sink.items()}
     assert {"pose", "wheels", "cmd", "action", "loop", "objectives", "event", "driver", "mission",
             "ground_truth"} <= topics
@@ -106,9 +111,11 @@ def _stop_after(ticks: int, action: Any) -> Any:
 
 
 def test_estop_request_stops_the_wheels(room_file: Path) -> None:
-    rt, _ = make(room_file, on_tick=_stop_after(150, lambda loop: loop.request_stop(StopCause.ESTOP, "button")))
+    press = _stop_after(150, lambda loop: loop.request_stop(StopCause.ESTOP, "button"))
+    rt, _ = make(room_file, on_tick=press)
     result = run_mission(rt, handle_signals=False)
-    assert result.cause is StopCause.ESTOP and result.reason == "button"
+    assert result.cause is StopCause.ESTOP
+    assert result.reason == "button"
     assert result.ticks == 150
     assert_wheels_stopped(rt)
 
@@ -118,7 +125,8 @@ def test_sigint_and_sigterm_stop_the_wheels_before_returning(room_file: Path) ->
         rt, _ = make(room_file, on_tick=_stop_after(120, lambda loop, s=sig: os.kill(os.getpid(), s)))
         previous = signal.getsignal(sig)
         result = run_mission(rt)
-        assert result.cause is StopCause.SIGNAL and result.reason == sig.name
+        assert result.cause is StopCause.SIGNAL
+        assert result.reason == sig.name
         assert signal.getsignal(sig) is previous  # handlers restored
         assert_wheels_stopped(rt)
 
@@ -145,12 +153,14 @@ def test_exception_in_a_tick_stops_the_wheels(room_file: Path) -> None:
     rt0, _ = make(room_file)
     rt, _ = make(room_file, policy=Broken(rt0.policy))
     result = run_mission(rt, handle_signals=False)
-    assert result.cause is StopCause.EXCEPTION and "policy bug" in result.reason
+    assert result.cause is StopCause.EXCEPTION
+    assert "policy bug" in result.reason
     assert_wheels_stopped(rt)
 
 
 def test_non_finite_feedback_stops_the_wheels(room_file: Path) -> None:
-    rt, _ = make(room_file, on_tick=_stop_after(200, lambda loop: plant_of(rt).glitch_encoder("left", math.nan)))
+    glitch = _stop_after(200, lambda loop: plant_of(rt).glitch_encoder("left", math.nan))
+    rt, _ = make(room_file, on_tick=glitch)
     result = run_mission(rt, handle_signals=False)
     assert result.cause is StopCause.NON_FINITE
     assert result.ticks == 200
@@ -166,7 +176,8 @@ def test_non_finite_policy_output_stops_the_wheels(room_file: Path, tmp_path: Pa
     policy = load_onnx_policy(artifact, cfg)
     rt, _ = make(room_file, policy=policy)
     result = run_mission(rt, handle_signals=False)
-    assert result.cause is StopCause.NON_FINITE and "non-finite Q-values" in result.reason
+    assert result.cause is StopCause.NON_FINITE
+    assert "non-finite Q-values" in result.reason
     assert_wheels_stopped(rt)
 
 
@@ -177,26 +188,23 @@ def test_non_finite_policy_output_stops_the_wheels(room_file: Path, tmp_path: Pa
 def test_driver_faults_stop_the_wheels(room_file: Path, fault: Any, name: str) -> None:
     rt, _ = make(room_file, on_tick=_stop_after(100, lambda loop: fault(plant_of(rt))))
     result = run_mission(rt, handle_signals=False)
-    assert result.cause is StopCause.DRIVER_FAULT and name in result.reason
+    assert result.cause is StopCause.DRIVER_FAULT
+    assert name in result.reason
     assert_wheels_stopped(rt)
 
 
 def test_a_hung_loop_is_stopped_by_the_drive_watchdog(room_file: Path) -> None:
     """Stale commands: the loop hangs for 1 s (longer than the 0.5 s drive watchdog). The drive
     stops the wheels by itself; the loop then sees the latched fault and stops too."""
-    seen = {}
-
     def hang(loop: ControlLoop) -> None:
-        plant = plant_of(rt)
-        assert max(abs(v) for v in plant.wheel_targets_rad_s()) > 1.0  # moving
+        assert max(abs(v) for v in plant_of(rt).wheel_targets_rad_s()) > 1.0  # moving
         loop.clock.advance(1.0)  # type: ignore[attr-defined]
-        plant.advance_to(plant.t_s + 0.0)
-        seen["targets_after_hang"] = None
 
     rt, _ = make(room_file, on_tick=_stop_after(150, hang))
     driver = rt.driver
     result = run_mission(rt, handle_signals=False)
-    assert result.cause is StopCause.DRIVER_FAULT and "WATCHDOG_TIMER_EXPIRED" in result.reason
+    assert result.cause is StopCause.DRIVER_FAULT
+    assert "WATCHDOG_TIMER_EXPIRED" in result.reason
     assert "WATCHDOG_TIMER_EXPIRED" in driver.faults  # type: ignore[attr-defined]
     assert_wheels_stopped(rt)
 
@@ -220,7 +228,8 @@ def test_a_policy_driving_into_a_wall_is_stopped(room_file: Path) -> None:
     rt0, _ = make(room_file)
     rt, _ = make(room_file, policy=Left(rt0.policy.spec))
     result = run_mission(rt, handle_signals=False)
-    assert result.cause is StopCause.BLOCKED_ACTION and "(-1, 0)" in result.reason
+    assert result.cause is StopCause.BLOCKED_ACTION
+    assert "(-1, 0)" in result.reason
     assert_wheels_stopped(rt)
 
 
@@ -247,8 +256,20 @@ def test_goals_are_visited_in_order(room_file: Path) -> None:
 
 
 def test_simulated_moving_obstacles_are_avoided(room_file: Path) -> None:
-    rt, _ = make(room_file, mission={"obstacle_source": "simulated", "moving_obstacles": 3, "obstacle_seed": 4})
+    movers = {"obstacle_source": "simulated", "moving_obstacles": 3, "obstacle_seed": 4}
+    rt, _ = make(room_file, mission=movers)
+    seen: set[tuple[int, int]] = set()
+    collisions = []
+
+    def watch(loop: ControlLoop) -> None:
+        cells = rt.navigator.obstacles.cells()
+        seen.update(cells)
+        x, y, _ = plant_of(rt).pose
+        if rt.grid.world_to_cell(x, y) in cells:
+            collisions.append(loop.timing.ticks)
+
+    rt.loop.on_tick = watch
     result = run_mission(rt, handle_signals=False)
     assert result.cause is StopCause.GOAL_REACHED
-    movers_seen = any(rt.navigator.obstacles.cells() for _ in [0])
-    assert movers_seen
+    assert len(seen) > 3  # they moved
+    assert collisions == []

@@ -93,7 +93,8 @@ def test_matches_filterpy_predict_and_gyro_update() -> None:
         F = _jacobian(fp.x, dl, dr)
         fp.F = F
         fp.Q = ours.P - F @ before_P @ F.T
-        fp.predict_x = lambda u=0, x=ours.x.copy(): setattr(fp, "x", x)  # type: ignore[method-assign]
+        x_next = ours.x.copy()
+        fp.predict_x = lambda u=0, x=x_next: setattr(fp, "x", x)  # type: ignore[method-assign]
         fp.predict()
         z = np.array([ours.x[3] + rng.normal(0, 0.02)])
         ours.update_gyro(float(z[0]))
