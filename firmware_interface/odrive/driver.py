@@ -78,6 +78,9 @@ class ODriveCanDriver:
     feedback_timeout_s: encoder estimates older than this → DriverTimeout.
     vel_limit_rev_s, current_limit_a: sent with Set_Limits on enable (motor side).
     startup_timeout_s: how long open() waits for heartbeats and enable() for closed loop.
+    send_timeout_s: how long one frame may wait for the adapter. Not much shorter: pyserial
+        (slcan) raises a write timeout after a successful write if this process was descheduled
+        for longer than this, which would turn CPU starvation into a link error.
     clock: monotonic seconds (injected for tests).
     """
 
@@ -92,7 +95,7 @@ class ODriveCanDriver:
         vel_limit_rev_s: float = 20.0,
         current_limit_a: float = 10.0,
         startup_timeout_s: float = 1.0,
-        send_timeout_s: float = 0.05,
+        send_timeout_s: float = 0.25,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if len(set(node_ids)) != 2:

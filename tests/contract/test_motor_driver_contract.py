@@ -24,6 +24,9 @@ RIGS = [
     pytest.param(ODriveSlcanRig, id="odrive-slcan-pty", marks=pytest.mark.hil),
     pytest.param(RoboClawRig, id="roboclaw-pty", marks=pytest.mark.hil),
 ]
+# Fault times count from the firmware's power-on; a firmware process on two shared cores can take
+# over a second to get ready, so faults come late enough to start after enable().
+FAULT_AT_S = 2.5
 PROCESS_RIGS = [p for p in RIGS if p.id in ("odrive-slcan-pty", "roboclaw-pty")]
 WIRE_RIGS = [p for p in RIGS if p.id != "sim"]
 
@@ -153,11 +156,11 @@ def test_drive_stops_the_wheels_when_the_host_is_killed(rig_cls: type[ProcessRig
 
 
 def test_under_voltage_surfaces_as_driver_fault(rig: Rig) -> None:
-    rig.start(faults="undervoltage_at_s=1.5")
+    rig.start(faults=f"undervoltage_at_s={FAULT_AT_S}")
     with rig.driver() as driver:
         driver.enable()
         with pytest.raises(DriverFault) as info:
-            drive_until_error(rig, driver, 4.0)
+            drive_until_error(rig, driver, FAULT_AT_S + 3.0)
         assert rig.undervoltage_fault in info.value.faults
         driver.stop()
         rig.sleep(0.4)
@@ -167,12 +170,12 @@ def test_under_voltage_surfaces_as_driver_fault(rig: Rig) -> None:
 @pytest.mark.parametrize("rig_cls", WIRE_RIGS)
 def test_silent_link_surfaces_as_driver_timeout(rig_cls: type[Rig], tmp_path: Path) -> None:
     rig = make_rig(rig_cls, tmp_path)
-    rig.start(faults="silent_after_s=1.5")
+    rig.start(faults=f"silent_after_s={FAULT_AT_S}")
     try:
         with rig.driver() as driver:
             driver.enable()
             with pytest.raises(DriverTimeout):
-                drive_until_error(rig, driver, 4.0)
+                drive_until_error(rig, driver, FAULT_AT_S + 3.0)
             rig.sleep(WATCHDOG_S + 0.5)
             assert rig.truth()["wheel_speeds_rad_s"] == pytest.approx([0.0, 0.0], abs=0.05)
     finally:
