@@ -146,3 +146,24 @@ def test_grid_graph_rejects_bad_endpoints_like_astar() -> None:
 def test_bad_connectivity_raises() -> None:
     with pytest.raises(UserInputError, match="connectivity"):
         dijkstra(GridMap(np.zeros((2, 2), dtype=bool)), (0, 0), (1, 1), 6)
+
+
+def test_geodesic_field_equals_dijkstra_from_every_cell() -> None:
+    rng = np.random.default_rng(9)
+    occ = rng.random((9, 11)) < 0.3
+    occ[4, 5] = False
+    grid = GridMap(occ)
+    movers = np.zeros_like(occ)
+    movers[0, 0] = True
+    for conn in (4, 8):
+        field = geodesic_distance(grid, (5, 4), conn)
+        with_movers = geodesic_distance(grid, (5, 4), conn, extra_blocked=movers)
+        assert field.shape == (9, 11)
+        for y in range(9):
+            for x in range(11):
+                if occ[y, x]:
+                    assert math.isinf(field[y, x])
+                    continue
+                d = dijkstra(grid, (x, y), (5, 4), conn)
+                assert field[y, x] == (pytest.approx(d.cost) if d.found else math.inf)
+        assert math.isinf(with_movers[0, 0])
