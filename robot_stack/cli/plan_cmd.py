@@ -120,7 +120,8 @@ def _print_text(args: argparse.Namespace, grid: GridMap, path: list[Cell], out: 
     if not out["found"]:
         print(f"no path from {grid.start} to {grid.goal} ({args.planner}, {out['expanded']} nodes expanded)")
         return
-    print(f"{args.planner}: {len(path)} waypoints, {out['length_cells']:.2f} cells = "
+    points = "waypoints" if args.planner == "theta" else "cells"
+    print(f"{args.planner}: {len(path)} {points}, path {out['length_cells']:.2f} cells = "
           f"{out['distance_m']:.2f} m, "
           f"time {out['time_s']:.2f} s, energy {out['energy']:.3f} J, {out['turns']} turns, "
           f"{out['expanded']} expanded, {out['plan_time_ms']:.2f} ms")
