@@ -37,7 +37,9 @@ def test_default_paper_env2_is_pinned() -> None:
 
 
 @settings(max_examples=30, deadline=None)
-@given(w=st.integers(2, 25), h=st.integers(2, 25), density=st.floats(0, 0.35), seed=st.integers(0, 10**6))
+# Thin corridors at high density are rarely connected; rejection sampling then (rightly) raises,
+# see test_random_map_errors. Here: rooms at least 6 cells wide.
+@given(w=st.integers(6, 25), h=st.integers(6, 25), density=st.floats(0, 0.3), seed=st.integers(0, 10**6))
 def test_random_maps_are_connected_and_exact(w: int, h: int, density: float, seed: int) -> None:
     grid = random_map(w, h, density=density, seed=seed)
     assert int(grid.occupied.sum()) == round(density * w * h)
