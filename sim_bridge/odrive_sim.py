@@ -132,6 +132,7 @@ class SimODrive:
         self._thread: threading.Thread | None = None
         self._t0 = clock()
         self._booting_until = -math.inf
+        self._last_tick = self._t0
         self._delayed: list[tuple[float, int, can.Message]] = []
         self._seq = 0
         self.frames_sent = 0
@@ -210,6 +211,9 @@ class SimODrive:
                     self._send(n, hb)
 
     def _tick(self, now: float) -> None:
+        # Ramp by the time that really passed: a thread starved of CPU must not slow the ramp.
+        dt = min(max(now - self._last_tick, 0.0), 0.05)
+        self._last_tick = now
         if self._faults is not None:
             for event in self._faults.due_events():
                 if not apply_to_plant(event, self.plant) and event.kind == "reset":
@@ -229,19 +233,19 @@ class SimODrive:
                 if axis.armed and watchdog > 0 and now - axis.last_feed_s > watchdog:
                     axis.disarm(WATCHDOG)
                 if axis.armed:
-                    self._ramp(axis)
+                    self._ramp(axis, dt)
                     self._check_stall(axis, tx.wheel_rad_to_motor_rev(speeds[i]), now)
                 armed = axis.armed and not booting
                 targets.append(tx.motor_rev_to_wheel_rad(axis.vel_setpoint_rev_s) if armed else 0.0)
         self.plant.set_wheel_speed_targets(targets[0], targets[1])
 
-    def _ramp(self, axis: Axis) -> None:
+    def _ramp(self, axis: Axis, dt: float) -> None:
         if axis.control_mode != ControlMode.VELOCITY_CONTROL:
             axis.vel_setpoint_rev_s = 0.0  # only velocity control is simulated; others hold still
             return
         goal = max(-axis.vel_limit_rev_s, min(axis.vel_limit_rev_s, axis.input_vel_rev_s))
         if axis.input_mode == InputMode.VEL_RAMP:
-            step = self.vel_ramp_rate_rev_s2 * self.tick_s
+            step = self.vel_ramp_rate_rev_s2 * dt
             axis.vel_setpoint_rev_s += max(-step, min(step, goal - axis.vel_setpoint_rev_s))
         else:
             axis.vel_setpoint_rev_s = goal

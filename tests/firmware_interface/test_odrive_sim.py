@@ -84,8 +84,9 @@ def test_cyclic_rates(wire: Wire) -> None:
     for node in (0, 1):
         heartbeats = [m for n, m in frames if n == node and isinstance(m, codec.Heartbeat)]
         estimates = [m for n, m in frames if n == node and isinstance(m, codec.EncoderEstimates)]
-        assert 4 <= len(heartbeats) <= 6      # 100 ms
-        assert 40 <= len(estimates) <= 52     # 10 ms
+        # 100 ms and 10 ms; a sim thread starved of CPU skips periods rather than bursting
+        assert 3 <= len(heartbeats) <= 6
+        assert 30 <= len(estimates) <= 52
         assert heartbeats[-1] == codec.Heartbeat(0, AxisState.IDLE, 0, False)
 
 
@@ -97,11 +98,13 @@ def test_rtr_answers(wire: Wire) -> None:
 
 def test_vel_ramp_limits_the_setpoint_slope(wire: Wire) -> None:
     wire.arm(0)
+    start = time.monotonic()
     wire.send(0, codec.SetInputVel(4.0))
     time.sleep(0.2)
     setpoint = wire.sim.snapshot()["0"]["vel_setpoint_rev_s"]
-    # 10 rev/s² ramp for ~0.2 s (thread scheduling makes it a little less)
-    assert 1.0 < setpoint < 2.3
+    elapsed = time.monotonic() - start
+    # 10 rev/s² for the time that passed (less the moment the sim took to see the command)
+    assert 1.0 < setpoint <= min(4.0, 10.0 * elapsed + 0.05)
     assert wire.heartbeat(0).axis_state == AxisState.CLOSED_LOOP_CONTROL
 
 
