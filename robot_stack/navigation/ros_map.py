@@ -113,7 +113,8 @@ def read_pgm(path: Path, referrer: Path | None = None) -> tuple[NDArray[np.float
         tokens.append(data[start:pos])
     magic = tokens[0]
     if magic not in (b"P2", b"P5"):
-        raise UserInputError(f"{where}: not a PGM image (magic {magic[:2]!r}, expected P2 or P5)")
+        raise UserInputError(f"{where}: not a PGM image (magic {magic[:2]!r}, expected P2 or P5); only PGM "
+                             "is read, convert other formats first (e.g. `convert map.png map.pgm`)")
     try:
         width, height, maxval = (int(t) for t in tokens[1:])
     except ValueError:
