@@ -46,10 +46,11 @@ class Scenario:
     optimal_length: float
 
 
-def load_map(path: str | Path, passable: str = "") -> GridMap:
+def load_map(path: str | Path, passable: str = "", unknown_free: bool = False) -> GridMap:
     """Load a map file by suffix (.map, .yaml/.yml, .txt). Raises UserInputError on bad files.
 
     passable: extra MovingAI terrain letters to treat as free (e.g. "S" for swamp).
+    unknown_free: treat a ROS map's unknown cells (between the thresholds) as free, not blocked.
     """
     p = Path(path)
     suffix = p.suffix.lower()
@@ -57,7 +58,7 @@ def load_map(path: str | Path, passable: str = "") -> GridMap:
         raise UserInputError(f"{p}: unknown map format {suffix or '(no suffix)'!r} "
                              "(use .map, .yaml/.yml or .txt)")
     if suffix in (".yaml", ".yml"):
-        return ros_map.load_ros_map(p)
+        return ros_map.load_ros_map(p, unknown_free=unknown_free)
     text = _read_text(p)
     return _parse_movingai(p, text, passable) if suffix == ".map" else _parse_text(p, text)
 

@@ -65,6 +65,9 @@ def test_ros_pgm_top_row_is_the_top_of_the_map_p2_and_p5(tmp_path: Path) -> None
     binary.write_bytes(b"P5\n3 2\n255\n" + bytes([0, 254, 254, 254, 254, 205]))
     (tmp_path / "b.yml").write_text("image: b.pgm\nresolution: 0.05\norigin: [-1.0, 2.0, 0.0]\n")
     assert np.array_equal(load_map(tmp_path / "b.yml").occupied, grid.occupied)
+    # the unknown cell (205) opens up when asked
+    assert load_map(tmp_path / "b.yml", unknown_free=True).occupied.tolist() == [[False, False, False],
+                                                                                 [True, False, False]]
 
 
 def test_ros_negate_thresholds_and_16_bit(tmp_path: Path) -> None:
