@@ -81,7 +81,8 @@ class ODriveCanDriver:
     send_timeout_s: how long one frame may wait for the adapter. Not much shorter: pyserial
         (slcan) raises a write timeout after a successful write if this process was descheduled
         for longer than this, which would turn CPU starvation into a link error.
-    clock: monotonic seconds (injected for tests).
+    clock: monotonic seconds for feedback stamps and staleness (the runtime's clock); blocking
+        waits (open, enable, read_bus_voltage) always use real monotonic time.
     """
 
     def __init__(
@@ -267,8 +268,8 @@ class ODriveCanDriver:
         with self._lock:
             self._feedback[n].bus = None
         self._send(codec.encode_request(n, Cmd.GET_BUS_VOLTAGE_CURRENT))
-        deadline = self._clock() + timeout_s
-        while self._clock() < deadline:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
             with self._lock:
                 reply = self._feedback[n].bus
             if reply is not None:
@@ -385,7 +386,8 @@ class ODriveCanDriver:
         self._wait_node(lambda fb, n: ready(fb), what)
 
     def _wait_node(self, ready: Callable[[_Feedback, int], bool], what: str) -> None:
-        deadline = self._clock() + self.startup_timeout_s
+        # Blocking waits are real time even under an injected clock: the drive answers in it.
+        deadline = time.monotonic() + self.startup_timeout_s
         pending: Sequence[int] = self.node_ids
         while True:
             with self._lock:
@@ -395,7 +397,7 @@ class ODriveCanDriver:
                 return
             if link_error is not None:
                 raise DriverError(f"CAN link failed: {link_error}")
-            if self._clock() > deadline:
+            if time.monotonic() > deadline:
                 raise DriverTimeout(f"ODrive node(s) {list(pending)} gave no {what} within "
                                     f"{self.startup_timeout_s} s")
             time.sleep(0.002)
