@@ -48,7 +48,8 @@ def test_units_and_defaults() -> None:
     ("[driver.odrive]\nsigns = [1, 2]\n", "[driver.odrive] signs: each must be 1 or -1"),
     ("[driver.roboclaw]\naddress = 7\n", "[driver.roboclaw] address: must be in 0x80..0x87"),
     ("[policy]\nkind = \"onnx\"\nartifact = \"\"\n", "[policy] artifact: is required when kind = \"onnx\""),
-    ("[safety]\nfeedback_timeout_s = 0.001\n", "[safety] feedback_timeout_s: must cover at least two loop periods"),
+    ("[safety]\nfeedback_timeout_s = 0.001\n",
+     "[safety] feedback_timeout_s: must cover at least two loop periods"),
     ("[telemetry]\nlisten = [\"127.0.0.1:7447\"]\n", "[telemetry] listen: endpoints look like tcp/"),
     ("[robot]\nid = \"a/b\"\n", "[robot] id: must be non-empty letters"),
     ("robot = 3\n", "[robot] must be a table"),
@@ -66,7 +67,7 @@ def test_errors_name_file_field_and_problem(tmp_path: Path, text: str, message: 
 
 
 def test_missing_file() -> None:
-    with pytest.raises(UserInputError, match="nowhere.toml: config file not found"):
+    with pytest.raises(UserInputError, match=r"nowhere\.toml: config file not found"):
         load_config("nowhere.toml")
 
 
@@ -94,4 +95,4 @@ def test_cli_reports_a_start_on_an_obstacle(tmp_path: Path) -> None:
     proc = subprocess.run([sys.executable, "-m", "robot_stack", "run", "--config", str(path)],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
-    assert proc.stderr.strip() == (f"robot-stack: error: {path}: [mission] start: {blocked} is on an obstacle")
+    assert proc.stderr.strip() == f"robot-stack: error: {path}: [mission] start: {blocked} is on an obstacle"

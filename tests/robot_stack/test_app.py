@@ -1,0 +1,86 @@
+"""The composition root and `robot-stack run` in-process: concrete classes come from the lazy
+tables, and the robot path never imports torch."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+from runtime_support import room_file, small_config
+
+from firmware_interface import DRIVERS
+from robot_stack.app import DriverContext, build_driver, build_runtime, load_grid
+from robot_stack.clock import FakeClock
+from robot_stack.errors import UserInputError
+from robot_stack.kinematics import Pose2D
+
+__all__ = ["room_file"]
+DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
+
+
+def test_drivers_come_from_the_lazy_table(room_file: Path) -> None:
+    odrive = {"interface": "virtual", "channel": "t", "node_ids": [3, 4]}
+    cfg = small_config(room_file, driver={"kind": "odrive-can", "odrive": odrive},
+                       safety={"drive_watchdog_timeout_s": 0.4})
+    driver = build_driver(cfg, DriverContext(FakeClock(), Pose2D(0, 0, 0)))
+    module, _, name = DRIVERS["odrive-can"].partition(":")
+    assert type(driver).__module__ == module
+    assert type(driver).__name__ == name
+    assert driver.node_ids == (3, 4)  # type: ignore[attr-defined]
+    assert driver.watchdog_timeout_s == 0.4  # type: ignore[attr-defined]
+    assert [t.sign for t in driver.transmissions] == [1, -1]  # type: ignore[attr-defined]
+    rc = small_config(room_file, driver={"kind": "roboclaw-serial", "roboclaw": {"port": "/dev/null"}})
+    roboclaw = build_driver(rc, DriverContext(FakeClock(), Pose2D(0, 0, 0)))
+    assert type(roboclaw).__name__ == DRIVERS["roboclaw-serial"].partition(":")[2]
+    assert roboclaw.serial_timeout_s == 0.5  # type: ignore[attr-defined]  # the drive's own watchdog
+
+
+def test_empty_link_names_the_field(room_file: Path) -> None:
+    cfg = small_config(room_file, driver={"kind": "odrive-can", "odrive": {"channel": ""}})
+    with pytest.raises(UserInputError, match=r"\[driver.odrive\] channel: empty; set it or pass --link"):
+        build_runtime(cfg, clock=FakeClock())
+
+
+def test_goal_on_an_obstacle_names_the_field(room_file: Path) -> None:
+    with pytest.raises(UserInputError, match=r"\[mission\] goals\[0\]: \(2, 2\) is on an obstacle"):
+        load_grid(small_config(room_file, mission={"goals": [[2, 2]]}))
+    with pytest.raises(UserInputError, match=r"\[mission\] start: \(9, 0\) is outside the 8x6 map"):
+        load_grid(small_config(room_file, mission={"start": [9, 0]}))
+
+
+def test_import_robot_stack_does_not_import_torch() -> None:
+    code = ("import sys, robot_stack, robot_stack.cli; "
+            "print(json.dumps(sorted(m for m in sys.modules if m.split('.')[0] == 'torch')))")
+    out = subprocess.run([sys.executable, "-c", "import json; " + code], capture_output=True, text=True,
+                         timeout=60, check=True)
+    assert json.loads(out.stdout) == []
+
+
+@pytest.mark.hil
+def test_robot_stack_run_with_the_bundled_policy_never_imports_torch(tmp_path: Path) -> None:
+    """A real `robot-stack run` (in-process simulated drive, real clock, ONNX policy, zenoh off)
+    on a short mission; afterwards torch is not in sys.modules."""
+    config = tmp_path / "short.toml"
+    text = (DEPLOY / "config" / "sim.toml").read_text()
+    text = text.replace('goals = [[28, 28]]', 'goals = [[0, 5]]').replace('artifact = "../policy"',
+                                                                          f'artifact = "{DEPLOY / "policy"}"')
+    text = text.replace("[telemetry]\nenabled = true", "[telemetry]\nenabled = false")
+    config.write_text(text)
+    code = textwrap.dedent(f"""
+        import json, sys
+        from robot_stack.cli import main
+        rc = main(["run", "--config", {str(config)!r}, "--json"])
+        print(json.dumps({{"rc": rc, "torch": sorted(m for m in sys.modules if m.split(".")[0] == "torch"),
+                          "onnxruntime": "onnxruntime" in sys.modules}}))
+    """)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=90)
+    assert proc.returncode == 0, proc.stderr
+    run_line, check_line = proc.stdout.strip().splitlines()[-2:]
+    result, check = json.loads(run_line), json.loads(check_line)
+    assert result["reached_goal"] is True
+    assert result["stop_cause"] == "goal_reached"
+    assert check == {"rc": 0, "torch": [], "onnxruntime": True}
