@@ -14,7 +14,8 @@ forbidden (a diagonal needs both orthogonal neighbours free):
 
 The path may differ from `astar`'s among equal-cost paths (deterministically). Building is
 O(cells) Python work (a few ms per 1,000 cells, ~100 bytes per cell per direction); queries are
-read-only, so one graph can serve many queries, but the map must not change.
+reuse work arrays on large maps, so one graph serves one query at a time (not thread-safe);
+the map must not change.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_conn
 # One successor: (flat index j, step cost, padded x_j, padded y_j, heading index of the step).
 _Entry = tuple[int, float, int, int, int]
 _START = 8  # arrival "direction" of the start cell: every neighbour is a successor
+_REUSE_CELLS = 1 << 14  # from this many (padded) cells on, queries reuse their work arrays
 
 
 class GridGraph:
@@ -43,6 +45,8 @@ class GridGraph:
         self.connectivity = connectivity
         pg = PaddedGrid(grid)
         self._pg = pg
+        self._buffers: tuple[list[float], list[int], bytearray, bytearray] | None = None
+        self._touched: list[int] = []
         free, stride = pg.free, pg.stride
         self._cells = [(i % stride - 1, i // stride - 1) for i in range(pg.size)]
         headings = range(0, 8, 1 if connectivity == 8 else 2)
@@ -89,19 +93,35 @@ class GridGraph:
         if not (free[s] and free[t]):
             check_endpoint(self.grid, start, "start")
             check_endpoint(self.grid, goal, "goal")
+        n = pg.size
+        # On large maps allocating the per-cell arrays dominates short queries, so they are
+        # kept between queries and only the cells a query touched are reset afterwards.
+        reuse = n >= _REUSE_CELLS
+        if reuse:
+            if self._buffers is None:
+                self._buffers = ([INF] * n, [-1] * n, bytearray([_START]) * n, bytearray(n))
+            g, parent, arrive, closed = self._buffers
+        else:
+            g, parent, arrive, closed = [INF] * n, [-1] * n, bytearray([_START]) * n, bytearray(n)
+        try:
+            return self._run(s, t, start, goal, g, parent, arrive, closed)
+        finally:
+            if reuse:
+                for j in self._touched:
+                    g[j], parent[j], arrive[j], closed[j] = INF, -1, _START, 0
+                self._touched = []
+
+    def _run(self, s: int, t: int, start: Cell, goal: Cell, g: list[float], parent: list[int],
+             arrive: bytearray, closed: bytearray) -> PlanResult:
         succ, octile = self._succ, self.connectivity == 8
         r = SQRT2 - 1.0 if octile else 1.0  # max + r·min: octile or Manhattan
-        gx, gy = gx + 1, gy + 1  # padded coordinates, as stored in the entries
-        n = pg.size
-        g = [INF] * n
-        parent = [-1] * n
-        arrive = bytearray([_START]) * n
-        closed = bytearray(n)
+        gx, gy = goal[0] + 1, goal[1] + 1  # padded coordinates, as stored in the entries
         g[s] = 0.0
+        done = self._touched = [s]  # every cell whose g is set, for the reset (even on an exception)
         heap: list[tuple[float, int]] = []
         stack = [s]
         push, pop = stack.append, stack.pop
-        lim = _h(sx - goal[0], sy - goal[1], octile) + _TIE
+        lim = _h(start[0] - goal[0], start[1] - goal[1], octile) + _TIE
         expanded = 0
         while True:
             if stack:
@@ -121,6 +141,8 @@ class GridGraph:
             for j, cost, hx, hy, k in succ[i][arrive[i]]:
                 ng = gi + cost
                 if ng < g[j]:
+                    if parent[j] < 0:
+                        done.append(j)
                     g[j] = ng
                     parent[j] = i
                     arrive[j] = k
