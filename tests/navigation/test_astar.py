@@ -167,3 +167,25 @@ def test_geodesic_field_equals_dijkstra_from_every_cell() -> None:
                 d = dijkstra(grid, (x, y), (5, 4), conn)
                 assert field[y, x] == (pytest.approx(d.cost) if d.found else math.inf)
         assert math.isinf(with_movers[0, 0])
+
+
+def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
+    rng = np.random.default_rng(4)
+    grid = GridMap(rng.random((130, 130)) < 0.2)  # 132² padded cells: above the reuse threshold
+    graph = GridGraph(grid, 8)
+    free = np.argwhere(~grid.occupied)
+    for _ in range(8):
+        (sy, sx), (gy, gx) = free[rng.integers(0, len(free), 2)]
+        start, goal = (int(sx), int(sy)), (int(gx), int(gy))
+        ref = astar(grid, start, goal, 8)
+        got = graph.astar(start, goal)
+        assert got.found == ref.found
+        if ref.found:
+            assert got.cost == pytest.approx(ref.cost, abs=1e-9)
+            assert assert_valid_path(grid, got.path, start, goal, 8) == pytest.approx(got.cost, abs=1e-9)
+    assert graph._buffers is not None
+    g, parent, arrive, closed = graph._buffers
+    assert all(math.isinf(v) for v in g)
+    assert set(parent) == {-1}
+    assert set(arrive) == {8}
+    assert set(closed) == {0}
