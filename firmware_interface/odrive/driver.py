@@ -240,6 +240,7 @@ class ODriveCanDriver:
             link_error = self._link_error
             snapshot = {n: (fb.heartbeat, fb.heartbeat_stamp, fb.encoder, fb.encoder_stamp)
                         for n, fb in self._feedback.items()}
+            offsets = dict(self._pos_offset_rev)
         if link_error is not None:
             raise DriverError(f"CAN link failed: {link_error}")
         positions, velocities, stamps = [], [], []
@@ -255,7 +256,9 @@ class ODriveCanDriver:
             if enc is None or now - enc_stamp > self.feedback_timeout_s:
                 raise DriverTimeout(f"ODrive node {n}: no encoder estimate for {now - enc_stamp:.3f} s "
                                     f"(limit {self.feedback_timeout_s} s)")
-            positions.append(tx.motor_rev_to_wheel_rad(enc.pos_rev - self._pos_offset_rev[n]))
+            # pos_estimate counts from the drive's power-on: a drive that rebooted since open()
+            # restarts it at 0 (and comes back IDLE, which raised DriverFault above while enabled).
+            positions.append(tx.motor_rev_to_wheel_rad(enc.pos_rev - offsets[n]))
             velocities.append(tx.motor_rev_to_wheel_rad(enc.vel_rev_s))
             stamps.append(enc_stamp)
         return WheelStates((positions[0], positions[1]), (velocities[0], velocities[1]), max(stamps))
