@@ -46,8 +46,8 @@ def firmware(tmp: Path, protocol: str, *extra: str) -> Iterator[tuple[SimFirmwar
 @contextlib.contextmanager
 def runtime(config: Path, link: str, *args: str) -> Iterator[subprocess.Popen[str]]:
     """`robot-stack run` as a child process; killed at the end if still running."""
-    proc = subprocess.Popen([sys.executable, "-m", "robot_stack", "run", "--config", str(config), "--link", link,
-                             "--json", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cmd = [sys.executable, "-m", "robot_stack", "run", "--config", str(config), "--link", link, "--json", *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         yield proc
     finally:
@@ -90,4 +90,5 @@ def result_of(proc: subprocess.Popen[str], timeout_s: float) -> tuple[int, dict[
     return proc.returncode, (json.loads(lines[-1]) if lines else None), err
 
 
-__all__ = ["firmware", "hil_config", "last_rows", "moving", "result_of", "runtime", "send", "signal", "wait_for"]
+__all__ = ["firmware", "hil_config", "last_rows", "moving", "result_of", "runtime", "send", "signal",
+           "wait_for"]

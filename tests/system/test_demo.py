@@ -1,0 +1,75 @@
+"""`robot-stack demo`: the whole stack as a user first sees it (sim-firmware child process, the
+runtime with the bundled policy, zenoh telemetry, summary and PNG), and its failure modes."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hil_support import hil_config
+
+pytestmark = pytest.mark.hil
+KEYS = {"reached_goal", "planned_distance_m", "driven_distance_m", "distance_error_pct", "planned_time_s",
+        "driven_time_s", "time_deviation_pct", "energy", "ekf_final_error_m", "loop_ticks", "loop_overruns",
+        "telemetry_messages"}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def demo(*args: str, timeout_s: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "robot_stack", "demo", *args], capture_output=True, text=True,
+                          timeout=timeout_s)
+
+
+@pytest.mark.parametrize("protocol", ["odrive-can", "roboclaw-serial"])
+def test_short_demo_prints_one_json_summary_and_a_png(tmp_path: Path, protocol: str) -> None:
+    config = hil_config(tmp_path, protocol, goal=(0, 5), telemetry_listen=f"tcp/127.0.0.1:{free_port()}")
+    png = tmp_path / "run.png"
+    proc = demo("--protocol", protocol, "--config", str(config), "--json", "--png", str(png))
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)  # exactly one JSON object on stdout
+    assert KEYS <= set(summary)
+    assert summary["reached_goal"] is True
+    assert summary["policy"].startswith("onnx:")
+    assert summary["planned_distance_m"] == pytest.approx(1.25)
+    assert abs(summary["distance_error_pct"]) < 10
+    assert summary["ekf_final_error_m"] < 0.05
+    assert summary["telemetry_messages"] > summary["loop_ticks"]  # several topics per tick
+    assert png.stat().st_size > 10_000
+    assert "demo: starting sim-firmware" in proc.stderr  # progress goes to stderr
+
+
+def test_busy_telemetry_port_is_reported_clearly(tmp_path: Path) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        config = hil_config(tmp_path, "odrive-can", goal=(0, 5), telemetry_listen=f"tcp/127.0.0.1:{port}")
+        proc = demo("--config", str(config), timeout_s=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert f"tcp/127.0.0.1:{port}" in lines[0]
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("protocol", ["odrive-can", "roboclaw-serial"])
+def test_full_demo_on_paper_env2(tmp_path: Path, protocol: str) -> None:
+    """The README's main command: (0,0) → (28,28) on paper-env2 with the bundled policy."""
+    png = tmp_path / "demo.png"
+    proc = demo("--protocol", protocol, "--json", "--png", str(png), "--no-telemetry", timeout_s=300)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["reached_goal"] is True
+    assert abs(summary["distance_error_pct"]) < 10
+    assert summary["ekf_final_error_m"] < 0.2
+    assert summary["wall_s"] < 120
