@@ -46,7 +46,8 @@ def firmware(tmp: Path, protocol: str, *extra: str) -> Iterator[tuple[SimFirmwar
 @contextlib.contextmanager
 def runtime(config: Path, link: str, *args: str) -> Iterator[subprocess.Popen[str]]:
     """`robot-stack run` as a child process; killed at the end if still running."""
-    cmd = [sys.executable, "-m", "robot_stack", "run", "--config", str(config), "--link", link, "--json", *args]
+    cmd = [sys.executable, "-m", "robot_stack", "run", "--config", str(config), "--link", link, "--json",
+           *args]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         yield proc

@@ -25,8 +25,8 @@ def free_port() -> int:
 
 
 def demo(*args: str, timeout_s: float = 120) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "robot_stack", "demo", *args], capture_output=True, text=True,
-                          timeout=timeout_s)
+    cmd = [sys.executable, "-m", "robot_stack", "demo", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
 
 
 @pytest.mark.parametrize("protocol", ["odrive-can", "roboclaw-serial"])
@@ -36,7 +36,7 @@ def test_short_demo_prints_one_json_summary_and_a_png(tmp_path: Path, protocol: 
     proc = demo("--protocol", protocol, "--config", str(config), "--json", "--png", str(png))
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)  # exactly one JSON object on stdout
-    assert KEYS <= set(summary)
+    assert set(summary) >= KEYS
     assert summary["reached_goal"] is True
     assert summary["policy"].startswith("onnx:")
     assert summary["planned_distance_m"] == pytest.approx(1.25)
