@@ -20,7 +20,6 @@ import math
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from types import TracebackType
 from typing import Self
 
@@ -29,21 +28,9 @@ import can
 from firmware_interface.can_bus import CanBusConfig, open_bus
 from firmware_interface.odrive import codec
 from firmware_interface.odrive.codec import AxisState, Cmd, ControlMode, InputMode, ProcedureResult
+from firmware_interface.odrive.feedback import NodeFeedback, describe_heartbeat, heartbeat_fault_names
 from firmware_interface.transmission import Transmission
 from firmware_interface.types import DriverError, DriverFault, DriverTimeout, ProtocolError, WheelStates
-
-
-@dataclass
-class _Feedback:
-    """Newest cyclic messages from one node and their monotonic receive stamps."""
-
-    heartbeat: codec.Heartbeat | None = None
-    heartbeat_stamp: float = -math.inf
-    heartbeats_seen: int = 0
-    encoder: codec.EncoderEstimates | None = None
-    encoder_stamp: float = -math.inf
-    error: codec.GetError | None = None
-    bus: codec.BusVoltageCurrent | None = None
 
 
 class _Listener(can.Listener):
@@ -124,7 +111,7 @@ class ODriveCanDriver:
         # stop() may come from another thread (a signal handler, a supervisor); serial adapters
         # must not interleave two frames' bytes.
         self._send_lock = threading.Lock()
-        self._feedback = {n: _Feedback() for n in node_ids}
+        self._feedback = {n: NodeFeedback() for n in node_ids}
         self._pos_offset_rev: dict[int, float] = {}
         self._bus: can.BusABC | None = None
         self._notifier: can.Notifier | None = None
@@ -195,7 +182,7 @@ class ODriveCanDriver:
             # Ask for a heartbeat now rather than wait up to one cyclic period.
             self._send(codec.encode_request(n, Cmd.HEARTBEAT))
 
-        def confirmed(fb: _Feedback, n: int) -> bool:
+        def confirmed(fb: NodeFeedback, n: int) -> bool:
             hb = fb.heartbeat
             if hb is None or fb.heartbeats_seen <= seen[n]:
                 return False
@@ -204,8 +191,8 @@ class ODriveCanDriver:
             # The first heartbeat after the request may predate it; two refusals are a refusal.
             busy = hb.procedure_result == ProcedureResult.BUSY
             if fb.heartbeats_seen >= seen[n] + 2 and not busy:
-                raise DriverFault(f"ODrive node {n} refused closed loop: {_describe(hb)}",
-                                  _fault_names(hb))
+                raise DriverFault(f"ODrive node {n} refused closed loop: {describe_heartbeat(hb)}",
+                                  heartbeat_fault_names(hb))
             return False
 
         try:
@@ -250,9 +237,10 @@ class ODriveCanDriver:
                 raise DriverTimeout(f"ODrive node {n}: no heartbeat for {now - hb_stamp:.3f} s "
                                     f"(limit {self.heartbeat_timeout_s} s)")
             if hb.axis_error:
-                raise DriverFault(f"ODrive node {n}: {_describe(hb)}", _fault_names(hb))
+                raise DriverFault(f"ODrive node {n}: {describe_heartbeat(hb)}", heartbeat_fault_names(hb))
             if self._enabled and hb.axis_state != AxisState.CLOSED_LOOP_CONTROL:
-                raise DriverFault(f"ODrive node {n} left closed loop: {_describe(hb)}", ("DISARMED",))
+                raise DriverFault(f"ODrive node {n} left closed loop: {describe_heartbeat(hb)}",
+                                  ("DISARMED",))
             if enc is None or now - enc_stamp > self.feedback_timeout_s:
                 raise DriverTimeout(f"ODrive node {n}: no encoder estimate for {now - enc_stamp:.3f} s "
                                     f"(limit {self.feedback_timeout_s} s)")
@@ -385,10 +373,10 @@ class ODriveCanDriver:
         with contextlib.suppress(Exception):  # stop paths must never raise
             self._send(frame)
 
-    def _wait(self, ready: Callable[[_Feedback], bool], what: str) -> None:
+    def _wait(self, ready: Callable[[NodeFeedback], bool], what: str) -> None:
         self._wait_node(lambda fb, n: ready(fb), what)
 
-    def _wait_node(self, ready: Callable[[_Feedback, int], bool], what: str) -> None:
+    def _wait_node(self, ready: Callable[[NodeFeedback, int], bool], what: str) -> None:
         # Blocking waits are real time even under an injected clock: the drive answers in it.
         deadline = time.monotonic() + self.startup_timeout_s
         pending: Sequence[int] = self.node_ids
@@ -404,22 +392,3 @@ class ODriveCanDriver:
                 raise DriverTimeout(f"ODrive node(s) {list(pending)} gave no {what} within "
                                     f"{self.startup_timeout_s} s")
             time.sleep(0.002)
-
-
-def _fault_names(hb: codec.Heartbeat) -> tuple[str, ...]:
-    names = codec.decode_axis_error(hb.axis_error)
-    if names:
-        return names
-    try:
-        return (ProcedureResult(hb.procedure_result).name,)
-    except ValueError:
-        return (f"PROCEDURE_RESULT_{hb.procedure_result}",)
-
-
-def _describe(hb: codec.Heartbeat) -> str:
-    try:
-        state = AxisState(hb.axis_state).name
-    except ValueError:
-        state = str(hb.axis_state)
-    errors = "|".join(codec.decode_axis_error(hb.axis_error)) or "no error bits"
-    return f"state {state}, {errors}, procedure result {hb.procedure_result}"
