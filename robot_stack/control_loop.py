@@ -128,6 +128,11 @@ class ControlLoop:
         self._t0 = 0.0
         self._prev_v = self._prev_w = 0.0
 
+    @property
+    def elapsed_s(self) -> float:
+        """Seconds since `run()` started (by the loop's clock)."""
+        return self.clock.now() - self._t0
+
     def request_stop(self, cause: StopCause = StopCause.ESTOP, reason: str = "stop requested") -> None:
         """Ask the loop to stop the wheels at the next tick. Safe from any thread or a signal
         handler (one attribute store). The first request wins."""

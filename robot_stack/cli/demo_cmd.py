@@ -129,8 +129,9 @@ def run(args: argparse.Namespace) -> int:
                     rt.policy, rt.grid, cfg.mission.start, heading_index(start.yaw_rad), cfg.mission.goals[-1]
                 )
                 print(
-                    f"demo: policy {rt.policy.spec.name} plans {len(planned) - 1} cells; driving on "
-                    f"{fw.link} (telemetry {'off' if args.no_telemetry else DEFAULT_LISTEN})",
+                    f"demo: policy {rt.policy.spec.name} plans {len(planned) - 1} cells; driving over "
+                    f"{fw.link} to sim-firmware pid {fw.proc.pid} "
+                    f"(telemetry {'off' if args.no_telemetry else DEFAULT_LISTEN})",
                     file=sys.stderr,
                 )
                 t_start = time.monotonic()

@@ -73,3 +73,37 @@ def test_full_demo_on_paper_env2(tmp_path: Path, protocol: str) -> None:
     assert abs(summary["distance_error_pct"]) < 10
     assert summary["ekf_final_error_m"] < 0.2
     assert summary["wall_s"] < 120
+
+
+def test_ctrl_c_stops_the_robot_and_leaves_no_process_behind(tmp_path: Path) -> None:
+    import os
+    import re
+    import signal
+    import time
+
+    config = hil_config(tmp_path, "odrive-can")  # the long mission
+    cmd = [sys.executable, "-m", "robot_stack", "demo", "--config", str(config), "--json", "--png",
+           str(tmp_path / "x.png")]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        assert proc.stderr is not None
+        fw_pid = None
+        deadline = time.monotonic() + 30
+        while fw_pid is None and time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            m = re.search(r"sim-firmware pid (\d+)", line)
+            fw_pid = int(m.group(1)) if m else None
+        assert fw_pid is not None
+        time.sleep(2.0)  # driving
+        proc.send_signal(signal.SIGINT)  # what Ctrl-C in the terminal sends to the foreground process
+        out, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130
+    summary = json.loads(out)
+    assert summary["stop_cause"] == "signal"
+    assert summary["reached_goal"] is False
+    with pytest.raises(ProcessLookupError):
+        os.kill(fw_pid, 0)  # the sim-firmware child is gone
