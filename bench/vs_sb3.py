@@ -8,7 +8,10 @@ steps per second of training, wall time (and steps) to the first evaluation at â
 and the ratios ours/SB3. Two SB3 set-ups are run: its defaults on one env (train_freq 4), and
 64 envs in a DummyVecEnv with one gradient step per vector step (our update-to-data ratio).
 
-    .venv/bin/python bench/vs_sb3.py [--steps 200000] [--sb3 single,vec64] [--json]
+    .venv/bin/python bench/vs_sb3.py [--steps 400000] [--budget-s 240] [--sb3 single,vec64] [--json]
+
+Each agent stops at the target, the step budget or the wall-time budget, whichever comes first;
+when SB3 misses the target its time ratio is printed as a lower bound (">= budget / ours").
 
 Other processes loading the CPU slow all agents alike; the ratios are the figure to quote.
 """
@@ -53,17 +56,19 @@ class Tracker:
         return next(((st, w) for st, w, s in self.points if s >= self.target), None)
 
 
-def run_ours(env_cfg: EnvConfig, steps: int, eval_every: int, target: float, seed: int) -> dict[str, Any]:
+def run_ours(env_cfg: EnvConfig, steps: int, eval_every: int, target: float, seed: int, budget_s: float
+             ) -> dict[str, Any]:
     agent_cfg = get_preset("dqn")
     cfg = TrainConfig(algo="dqn", agent=agent_cfg, env=env_cfg, seed=seed, n_envs=64, steps=steps,
+                      time_budget_s=budget_s,
                       log_every=max(1, eval_every // 64), progress=False)
     tracker = Tracker(env_cfg, target)
     res = train(cfg, on_log=lambda agent, st, w: tracker(agent.q_values, st, w))
     return _summary("ours dqn (64 envs, numpy)", res.env_steps, res.wall_s, tracker)
 
 
-def run_sb3(env_cfg: EnvConfig, steps: int, eval_every: int, target: float, seed: int, n_envs: int
-            ) -> dict[str, Any]:
+def run_sb3(env_cfg: EnvConfig, steps: int, eval_every: int, target: float, seed: int, n_envs: int,
+            budget_s: float) -> dict[str, Any]:
     from stable_baselines3 import DQN
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
@@ -93,7 +98,7 @@ def run_sb3(env_cfg: EnvConfig, steps: int, eval_every: int, target: float, seed
 
             stop = tracker(q, self.num_timesteps, wall)
             self.paused += time.perf_counter() - t
-            return not stop
+            return not stop and wall < budget_s
 
     vec = make_vec_env(lambda: GridNavEnv(env_cfg), n_envs=n_envs, seed=seed)
     a = get_preset("dqn")
@@ -112,6 +117,33 @@ def run_sb3(env_cfg: EnvConfig, steps: int, eval_every: int, target: float, seed
     return _summary(name, int(model.num_timesteps), wall, tracker)
 
 
+def env_only_throughput(env_cfg: EnvConfig, seconds: float = 3.0) -> dict[str, float]:
+    """Environment stepping alone (random actions, 64 copies): ours vs a DummyVecEnv of GridNavEnv."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from training.env import GridNavEnv
+    from training.vec_env import VecGridEnv
+
+    rng = np.random.default_rng(0)
+    ours = VecGridEnv(env_cfg, 64, seed=0)
+    ours.reset()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        ours.step(rng.integers(0, 4, size=64))
+        n += 64
+    ours_rate = n / (time.perf_counter() - t0)
+    dummy = make_vec_env(lambda: GridNavEnv(env_cfg), n_envs=64, seed=0)
+    dummy.reset()
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        dummy.step(rng.integers(0, 4, size=64))
+        n += 64
+    dummy_rate = n / (time.perf_counter() - t0)
+    dummy.close()
+    return {"ours_vec_env_steps_per_s": round(ours_rate), "dummy_vec_env_steps_per_s": round(dummy_rate),
+            "ratio": round(ours_rate / dummy_rate, 1)}
+
+
 def _summary(name: str, steps: int, wall: float, tracker: Tracker) -> dict[str, Any]:
     hit = tracker.reached()
     return {"agent": name, "env_steps": steps, "wall_s": round(wall, 2),
@@ -122,7 +154,8 @@ def _summary(name: str, steps: int, wall: float, tracker: Tracker) -> dict[str, 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--steps", type=int, default=200_000, help="environment step budget per agent")
+    p.add_argument("--steps", type=int, default=400_000, help="environment step budget per agent")
+    p.add_argument("--budget-s", type=float, default=240.0, help="training wall-time budget per agent")
     p.add_argument("--eval-every", type=int, default=10_000)
     p.add_argument("--target", type=float, default=0.95)
     p.add_argument("--sb3", default="single,vec64", help="SB3 set-ups: single, vec64")
@@ -131,19 +164,26 @@ def main() -> None:
     args = p.parse_args()
     torch.set_num_threads(1)
     env_cfg = EnvConfig(map="paper-env1")
-    results = [run_ours(env_cfg, args.steps, args.eval_every, args.target, args.seed)]
+    stepping = env_only_throughput(env_cfg)
+    results = [run_ours(env_cfg, args.steps, args.eval_every, args.target, args.seed, args.budget_s)]
     for setup in args.sb3.split(","):
         results.append(run_sb3(env_cfg, args.steps, args.eval_every, args.target, args.seed,
-                               1 if setup == "single" else 64))
+                               1 if setup == "single" else 64, args.budget_s))
     ours = results[0]
     for r in results[1:]:
         r["throughput_ratio_ours_over_sb3"] = round(ours["steps_per_s"] / r["steps_per_s"], 2)
         if ours["wall_s_to_target"] and r["wall_s_to_target"]:
             ratio = r["wall_s_to_target"] / ours["wall_s_to_target"]
             r["time_to_target_ratio_sb3_over_ours"] = round(ratio, 2)
+        elif ours["wall_s_to_target"]:
+            # SB3 missed the target within its budget: the ratio is at least budget / ours.
+            r["time_to_target_ratio_sb3_over_ours"] = f">= {r['wall_s'] / ours['wall_s_to_target']:.1f}"
     if args.json:
-        print(json.dumps(results))
+        print(json.dumps({"env_stepping": stepping, "agents": results}))
         return
+    print(f"env stepping only, 64 copies, random actions: "
+          f"ours {stepping['ours_vec_env_steps_per_s']} steps/s, "
+          f"DummyVecEnv {stepping['dummy_vec_env_steps_per_s']} steps/s, ratio {stepping['ratio']}")
     for r in results:
         print(f"{r['agent']:<36} {r['steps_per_s']:>9.0f} steps/s  to {args.target:.0%}: "
               f"{r['wall_s_to_target']} s ({r['steps_to_target']} steps)  final success {r['final_success']}")

@@ -102,9 +102,16 @@ class VecGridEnv:
                     from robot_stack.errors import UserInputError
                     raise UserInputError(f"--mode fixed: map {config.map!r} has no start/goal")
             else:
-                # Every goal's field once (G × H × W floats); resets then only copy a row.
+                # Every goal's field once (G × H × W floats), and every valid (goal, start) pair of
+                # this split once: a reset then draws one pair uniformly and copies one field.
                 self._geo_table = batched_geodesic(~base.occupied, free, config.connectivity)
-                self._goal_index = {(int(x), int(y)): i for i, (x, y) in enumerate(free)}
+                reach = np.isfinite(self._geo_table[:, free[:, 1], free[:, 0]])  # [goal, start]
+                held = maps.pair_held_out(free[None, :, :], free[:, None, :], self.width, self.height)
+                np.fill_diagonal(reach, False)
+                self._pairs = np.argwhere(reach & (held == (split == "eval")))
+                if len(self._pairs) == 0:
+                    from robot_stack.errors import UserInputError
+                    raise UserInputError(f"--env {config.map}: no reachable start/goal pairs")
         shape = (n_envs, self.height, self.width)
         self.occupied = np.broadcast_to(base.occupied, shape).copy()
         self.geo = np.full(shape, np.inf)
@@ -161,6 +168,12 @@ class VecGridEnv:
 
     def _sample_pairs(self, idx: NDArray[np.int64]) -> None:
         c = self.config
+        if c.mode == "known":
+            assert self._geo_table is not None
+            goal_i, start_i = self._pairs[self.rng.integers(0, len(self._pairs), size=idx.size)].T
+            self.goal[idx], self.start[idx] = self._free[goal_i], self._free[start_i]
+            self.geo[idx] = self._geo_table[goal_i]
+            return
         todo = idx
         for _ in range(1000):
             if todo.size == 0:
@@ -172,17 +185,10 @@ class VecGridEnv:
             rows = np.arange(k)
             ok = ~occ[rows, goal[:, 1], goal[:, 0]] & ~occ[rows, start[:, 1], start[:, 0]]
             ok &= np.any(start != goal, axis=1)
-            if c.mode == "known":
-                ok &= maps.pair_held_out(start, goal, self.width, self.height) == (self.split == "eval")
             if not ok.any():
                 continue
             sel = todo[ok]
-            if c.mode == "known":
-                assert self._geo_table is not None
-                gi = [self._goal_index[(int(x), int(y))] for x, y in goal[ok]]
-                geo = self._geo_table[gi]
-            else:
-                geo = batched_geodesic(~self.occupied[sel], goal[ok], c.connectivity)
+            geo = batched_geodesic(~self.occupied[sel], goal[ok], c.connectivity)
             reachable = np.isfinite(geo[np.arange(sel.size), start[ok, 1], start[ok, 0]])
             done = sel[reachable]
             self.goal[done], self.start[done] = goal[ok][reachable], start[ok][reachable]
@@ -214,7 +220,8 @@ class VecGridEnv:
         cand = self.movers + step
         inside = (cand[..., 0] >= 0) & (cand[..., 0] < self.width) & (cand[..., 1] >= 0) & \
             (cand[..., 1] < self.height)
-        cx, cy = np.clip(cand[..., 0], 0, self.width - 1), np.clip(cand[..., 1], 0, self.height - 1)
+        cx = np.minimum(np.maximum(cand[..., 0], 0), self.width - 1)
+        cy = np.minimum(np.maximum(cand[..., 1], 0), self.height - 1)
         rows = np.arange(self.n)[:, None]
         ok = inside & ~self.occupied[rows, cy, cx]
         ok &= np.any(cand != self.xy[:, None, :], axis=2) & np.any(cand != self.goal[:, None, :], axis=2)

@@ -132,8 +132,8 @@ def step_cells(action_set: ActionSet, occupied: NDArray[np.bool_], xy: NDArray[n
     target = xy + delta
     h, w = occupied.shape[-2:]
     outside = (target[:, 0] < 0) | (target[:, 0] >= w) | (target[:, 1] < 0) | (target[:, 1] >= h)
-    tx = np.clip(target[:, 0], 0, w - 1)
-    ty = np.clip(target[:, 1], 0, h - 1)
+    tx = np.minimum(np.maximum(target[:, 0], 0), w - 1)
+    ty = np.minimum(np.maximum(target[:, 1], 0), h - 1)
     if occupied.ndim == 2:
         def occ(yy: NDArray[np.int64], xx: NDArray[np.int64]) -> NDArray[np.bool_]:
             return occupied[yy, xx]

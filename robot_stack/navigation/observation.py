@@ -20,6 +20,7 @@ is named in `ObservationSpec.features`:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -66,6 +67,7 @@ class ObservationSpec:
         return cls(features=tuple(data["features"]), window=int(data["window"]))
 
 
+@functools.lru_cache(maxsize=8)
 def _window_offsets(window: int) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
     r = window // 2
     dy, dx = np.mgrid[-r:r + 1, -r:r + 1]
@@ -77,7 +79,8 @@ def _gather(grid: NDArray[Any], xs: NDArray[np.int64], ys: NDArray[np.int64],
     """grid[..., ys, xs] per row, with `fill` outside the map. xs, ys: (N, M)."""
     h, w = grid.shape[-2:]
     inside = (xs >= 0) & (xs < w) & (ys >= 0) & (ys < h)
-    cx, cy = np.clip(xs, 0, w - 1), np.clip(ys, 0, h - 1)
+    # np.minimum/np.maximum: the same as np.clip without its Python-level overhead (hot path).
+    cx, cy = np.minimum(np.maximum(xs, 0), w - 1), np.minimum(np.maximum(ys, 0), h - 1)
     vals = grid[cy, cx] if grid.ndim == 2 else grid[np.arange(xs.shape[0])[:, None], cy, cx]
     return np.where(inside, vals, fill).astype(np.float64)
 

@@ -27,14 +27,15 @@ def _greedy_success(agent, env_cfg: EnvConfig, episodes: int = 200) -> float:  #
 
 
 def test_dqn_learns_a_tiny_map_from_local_features_only() -> None:
-    # No geodesic hints: the network must learn the map from the window and the goal vector.
+    # No geodesic hints and no shaping: plain DQN must learn the map from a 3×3 window and the
+    # goal vector, and succeed on start/goal pairs it never trained on.
     env = EnvConfig(map="random:6x6:4", mode="known", max_steps=40,
-                    observation=ObservationSpec(features=("occupancy", "goal"), window=5))
-    untrained = train(TrainConfig(algo="dqn", agent=get_preset("dqn"), env=env, steps=64, progress=False))
-    cfg = TrainConfig(algo="dqn", agent=get_preset("dqn", eps_decay=0.01, target_every=100, gradient_steps=2),
-                      env=env,
-                      seed=0, n_envs=32, steps=60_000, progress=False)
-    trained = train(cfg)
+                    observation=ObservationSpec(features=("occupancy", "goal"), window=3))
+    agent = get_preset("dqn", eps_decay=0.01, target_every=200, hidden=(64, 64), batch_size=64,
+                       learning_starts=500)
+    untrained = train(TrainConfig(algo="dqn", agent=agent, env=env, n_envs=8, steps=8, progress=False))
+    trained = train(TrainConfig(algo="dqn", agent=agent, env=env, seed=0, n_envs=8, steps=80_000,
+                                progress=False))
     before, after = _greedy_success(untrained.agent, env), _greedy_success(trained.agent, env)
     assert after >= 0.9, (before, after)
     assert after > before + 0.3
