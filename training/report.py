@@ -98,9 +98,11 @@ def where_astar_wins(methods: dict[str, dict[str, Any]], moving: int) -> list[st
             lines.append(f"{PLANNER_NAMES[p]} matches or beats the best learned policy ({best_learned}) "
                          "on success "
                          f"({pi.get('success_rate', 0):.3f} vs {bl.get('success_rate', 0):.3f}) and SPL "
-                         f"({pi.get('spl', 0):.3f} vs {bl.get('spl', 0):.3f}) with no training at all: on a "
-                         "known static map a complete, optimal search cannot be beaten on path length "
-                         "with the same moves.")
+                         f"({pi.get('spl', 0):.3f} vs {bl.get('spl', 0):.3f}) with no training at all"
+                         + (": it replans around the movers it sees every step, with the whole map."
+                            if moving and p == "replan-astar" else
+                            ": on a known map a complete, optimal search cannot be beaten on path "
+                            "length with the same moves."))
     if "lattice" in planners:
         lines.append("The lattice optimum is by construction the cheapest plan on the paper's combined "
                      "objective (distance, time, energy with turns); every other method's "
@@ -112,8 +114,12 @@ def where_astar_wins(methods: dict[str, dict[str, Any]], moving: int) -> list[st
                      f"{ra.get('collision_rate', 0):.3f}; the best learned policy in "
                      f"{bl.get('collision_rate', 0):.3f}.")
     if "decision_us_p50" in bl:
-        lines.append(f"A learned decision costs ~{bl['decision_us_p50']:.0f} µs (one encode + one ONNX "
-                     "call) regardless of map size, which is where the learned policies win.")
+        planner_times = ", ".join(f"{PLANNER_NAMES[p]} {a['iqm']['decision_us_p50']:.0f} µs"
+                                  for p, a in planners.items() if "decision_us_p50" in a["iqm"])
+        lines.append(f"Decision time: a learned decision is ~{bl['decision_us_p50']:.0f} µs (encode + "
+                     f"one ONNX call), independent of map size; the planners here: {planner_times} "
+                     "(A* and the lattice per plan, replanning A* per step). On maps this small search "
+                     "is cheap.")
     return lines
 
 

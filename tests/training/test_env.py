@@ -94,3 +94,21 @@ def test_shaping_terms_telescope_along_an_episode() -> None:
             break
     assert res.reached[0]
     assert total == pytest.approx(-phi0)  # γ = 1: Σf = Φ(terminal) − Φ(s0) = 0 − Φ(s0)
+
+
+@pytest.mark.parametrize("action_set", ["grid4", "grid5", "grid8", "diffdrive"])
+def test_every_action_set_steps_and_keeps_robots_on_free_cells(action_set: str) -> None:
+    cfg = EnvConfig(map="random:12x12:20", mode="maps", map_pool=8, moving=3, action_set=action_set,
+                    observation=training.env.MOVING_FEATURES)
+    env = VecGridEnv(cfg, 16, seed=1)
+    obs = env.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        res = env.step(rng.integers(0, env.actions.n, size=16))
+        rows = np.arange(16)
+        assert not env.occupied[rows, env.xy[:, 1], env.xy[:, 0]].any()
+        # A mover never stands on a robot that did not collide with it.
+        on_robot = np.all(env.movers == env.xy[:, None, :], axis=2).any(axis=1)
+        assert not on_robot.any()
+        obs = res.obs
+    assert obs.shape == (16, cfg.observation.size)
