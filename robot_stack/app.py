@@ -18,6 +18,7 @@ import contextlib
 import importlib
 import math
 import signal
+import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from types import FrameType
@@ -45,6 +46,8 @@ from robot_stack.primitives import MotionExecutor, MotionParams
 from robot_stack.safety import StopCause
 from robot_stack.telemetry.records import MissionRecord
 from robot_stack.telemetry.sink import NullSink, TelemetrySink
+
+GIL_SWITCH_INTERVAL_S = 0.0005
 
 # ------------------------------------------------------------------------------------------
 # map and mission
@@ -255,7 +258,7 @@ class Runtime:
 
 def build_runtime(cfg: RuntimeConfig, *, clock: Clock | None = None, sink: TelemetrySink | None = None,
                   policy: Policy | None = None, telemetry: bool = True,
-                  on_tick: Callable[[ControlLoop], None] | None = None) -> Runtime:
+                  on_tick: Callable[[ControlLoop], None] | None = None, profile: bool = False) -> Runtime:
     """Build the runtime from config. The policy is loaded and verified here (before arming)."""
     clock = clock or MonotonicClock()
     grid = load_grid(cfg)
@@ -290,7 +293,7 @@ def build_runtime(cfg: RuntimeConfig, *, clock: Clock | None = None, sink: Telem
                            limiter=SpeedLimiter(geometry, limits), clock=clock, sink=sink,
                            rate_hz=cfg.loop.rate_hz, safety=safety,
                            geometry=geometry, energy_params=robot_params_of(cfg), gyro=gyro,
-                           ground_truth=ground_truth, on_tick=on_tick)
+                           ground_truth=ground_truth, on_tick=on_tick, profile=profile)
     except BaseException:
         sink.close()
         raise
@@ -343,6 +346,11 @@ def run_mission(rt: Runtime, planned: list[Cell] | None = None, handle_signals: 
     # keep the subscriber referenced for the whole mission
     rt.extras["estop_subscriber"] = subscribe_estop(
         rt.sink, rt.config.robot.id, lambda why: loop.request_stop(StopCause.ESTOP, why))
+    # Helper threads (python-can's notifier, the telemetry publisher) hold the GIL for up to the
+    # switch interval (5 ms by default) before the loop thread gets it back: shorten it so a
+    # deadline is not missed waiting for the interpreter.
+    switch_interval = sys.getswitchinterval()
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     try:
         with signals:
             rt.driver.open()
@@ -355,3 +363,4 @@ def run_mission(rt: Runtime, planned: list[Cell] | None = None, handle_signals: 
             rt.driver.disable()
         rt.driver.close()
         rt.sink.close()
+        sys.setswitchinterval(switch_interval)

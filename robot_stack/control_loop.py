@@ -22,6 +22,7 @@ import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from time import perf_counter  # profiling only (bench); control timing uses the injected clock
 
 from firmware_interface.types import DriverError, DriverFault, DriverTimeout, MotorDriver, WheelStates
 from robot_stack.clock import Clock
@@ -46,6 +47,15 @@ from robot_stack.telemetry.records import (
 from robot_stack.telemetry.sink import TelemetrySink
 
 log = logging.getLogger(__name__)
+
+# the stages of a tick that `profile=True` times (publish: all records of the tick together)
+STAGES = ("read", "ekf", "navigate", "limit", "write", "publish")
+
+
+def _lap(stages: dict[str, deque[float]], name: str, t0: float) -> float:
+    t = perf_counter()
+    stages[name].append(t - t0)
+    return t
 
 GroundTruth = Callable[[], tuple[float, float, float]]
 
@@ -98,7 +108,8 @@ class ControlLoop:
                  limiter: SpeedLimiter, clock: Clock, sink: TelemetrySink, rate_hz: float,
                  safety: LoopSafety, geometry: DiffDriveGeometry, energy_params: RobotParams,
                  gyro: Callable[[], float] | None = None, ground_truth: GroundTruth | None = None,
-                 objectives_every: int = 10, on_tick: Callable[[ControlLoop], None] | None = None) -> None:
+                 objectives_every: int = 10, on_tick: Callable[[ControlLoop], None] | None = None,
+                 profile: bool = False) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz must be positive, got {rate_hz}")
         self.driver = driver
@@ -127,6 +138,10 @@ class ControlLoop:
         self._last_decision_s = 0.0
         self._t0 = 0.0
         self._prev_v = self._prev_w = 0.0
+        # profile=True: per-stage compute times (s) of every tick, for bench/runtime.py
+        self.stages: dict[str, deque[float]] | None = (
+            {k: deque(maxlen=100_000) for k in STAGES} if profile else None)
+        self._publish_s = 0.0
 
     @property
     def elapsed_s(self) -> float:
@@ -209,7 +224,12 @@ class ControlLoop:
     def _tick_inner(self, now: float) -> tuple[StopCause, str] | None:
         if now - self._t0 > self.safety.max_duration_s:
             return StopCause.TIME_LIMIT, f"mission exceeded {self.safety.max_duration_s} s"
+        prof = self.stages
+        self._publish_s = 0.0
+        t = perf_counter() if prof is not None else 0.0
         states = self.driver.read_wheel_states()
+        if prof is not None:
+            t = _lap(prof, "read", t)
         self.publish("wheels", WheelsRecord(t_s=now, positions_rad=states.positions_rad,
                                              velocities_rad_s=states.velocities_rad_s, stamp_s=states.stamp_s,
                                              faults=states.faults))
@@ -217,6 +237,8 @@ class ControlLoop:
         if bad is not None:
             return bad
         estimate = self._estimate(states, now)
+        if prof is not None:
+            t = _lap(prof, "ekf", t)
         pose = estimate.pose
         if not all_finite((pose.x_m, pose.y_m, pose.yaw_rad, *estimate.covariance)):
             return StopCause.NON_FINITE, f"non-finite pose estimate {estimate}"
@@ -227,7 +249,11 @@ class ControlLoop:
             gx, gy, gyaw = self.ground_truth()
             self.publish("ground_truth", GroundTruthRecord(t_s=now, x_m=gx, y_m=gy, yaw_rad=gyaw))
 
+        if prof is not None:
+            t = perf_counter()
         v, w, decision = self.navigator.step(pose, now)
+        if prof is not None:
+            t = _lap(prof, "navigate", t)
         if decision is not None:
             self._on_decision(decision)
         elif now - self._last_decision_s > self.safety.max_decision_s and not self.navigator.done:
@@ -239,11 +265,17 @@ class ControlLoop:
         dt = self.period_s
         req_l, req_r = (v - w * self.geometry.wheel_separation_m / 2) / self.geometry.wheel_radius_m, \
                        (v + w * self.geometry.wheel_separation_m / 2) / self.geometry.wheel_radius_m
+        if prof is not None:
+            t = perf_counter()
         try:
             left, right = self.limiter(v, w, dt)
         except ValueError as exc:
             raise NonFiniteError(str(exc)) from None
+        if prof is not None:
+            t = _lap(prof, "limit", t)
         self.driver.command_wheel_speeds(left, right)
+        if prof is not None:
+            t = _lap(prof, "write", t)
         self.last_sent = (left, right)
         self.publish("cmd", CmdRecord(t_s=now, left_rad_s=left, right_rad_s=right,
                                        requested_left_rad_s=req_l, requested_right_rad_s=req_r,
@@ -251,6 +283,8 @@ class ControlLoop:
         self._account(dt)
         if self.timing.ticks % self.objectives_every == 0:
             self._publish_objectives(now)
+        if prof is not None:
+            prof["publish"].append(self._publish_s)
         return None
 
     def _estimate(self, states: WheelStates, now: float) -> PoseEstimate:
@@ -312,10 +346,13 @@ class ControlLoop:
 
     def publish(self, topic: str, record: Record) -> None:
         """Hand a record to the sink; a sink that raises is counted, never propagated."""
+        t = perf_counter() if self.stages is not None else 0.0
         try:
             self.sink.publish(topic, record)
         except Exception:  # a sink must never raise; if one does, count it and keep driving
             self.telemetry_errors += 1
+        if self.stages is not None:
+            self._publish_s += perf_counter() - t
 
     def _result(self, cause: StopCause, reason: str) -> LoopResult:
         estimate = None

@@ -8,8 +8,10 @@ the last one the robot comes to rest at the cell centre and `done` becomes True.
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
+from time import perf_counter  # profiling only: decisions are not timed by the control clock
 from typing import Protocol
 
 import numpy as np
@@ -82,6 +84,9 @@ class Navigator:
         self.decisions = 0
         self.waits = 0
         self.history: list[Decision] = []
+        # compute time (s) of each decision's observation and policy call (bench/runtime.py)
+        self.observe_s: deque[float] = deque(maxlen=10_000)
+        self.act_s: deque[float] = deque(maxlen=10_000)
         spec = policy.spec
         self._occupied = np.asarray(grid.occupied)
         self._geodesic: list[NDArray[np.float64] | None] = [
@@ -122,8 +127,12 @@ class Navigator:
 
     def _decide(self, cell: Cell, heading: int, pose: Pose2D, t_s: float) -> Decision:
         self.obstacles.step(cell)
+        t0 = perf_counter()
         obs = self.observe(cell, heading)
+        t1 = perf_counter()
         action = self.policy.act(obs)
+        self.observe_s.append(t1 - t0)
+        self.act_s.append(perf_counter() - t1)
         action_set = self.policy.spec.action_set
         if not 0 <= action < action_set.n:
             raise ValueError(f"policy returned action {action}, outside 0..{action_set.n - 1}")

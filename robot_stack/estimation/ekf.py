@@ -167,10 +167,31 @@ class WheelOdometryEkf:
 
     # --- updates ------------------------------------------------------------------------
     def update_gyro(self, rate_rad_s: float) -> bool:
-        """Fuse a gyro sample z = ω + b (rad/s), gated. Raises ValueError if non-finite."""
-        H = np.array([[0.0, 0.0, 0.0, 1.0, 1.0]])
-        R = np.array([[self.noise.gyro_std_rad_s**2]])
-        return self._update(np.array([rate_rad_s]), H @ self.x, H, R, yaw_row=None)
+        """Fuse a gyro sample z = ω + b (rad/s), gated. Raises ValueError if non-finite.
+
+        The same update as `_update` with H = [0 0 0 1 1], written out for a scalar
+        measurement (it runs every tick: no 1×1 matrix inverse)."""
+        if not math.isfinite(rate_rad_s):
+            raise ValueError(f"non-finite measurement {rate_rad_s}")
+        P = self.P
+        r = self.noise.gyro_std_rad_s**2
+        PH = P[:, 3] + P[:, 4]                       # P Hᵀ
+        s = float(PH[3] + PH[4]) + r                 # H P Hᵀ + R
+        y = rate_rad_s - float(self.x[3] + self.x[4])
+        d2 = y * y / s
+        self.last_mahalanobis2 = d2
+        if d2 > CHI2_999[1]:
+            self.rejected_updates += 1
+            return False
+        K = PH / s
+        self.x = self.x + K * y
+        self.x[2] = wrap_angle(float(self.x[2]))
+        # Joseph form with H = e3 + e4: (I−KH) P (I−KH)ᵀ + K r Kᵀ
+        I_KH = np.eye(5)
+        I_KH[:, 3] -= K
+        I_KH[:, 4] -= K
+        self.P = I_KH @ P @ I_KH.T + r * np.outer(K, K)
+        return True
 
     def update_pose(self, x_m: float, y_m: float, yaw_rad: float,
                     covariance: FloatArray) -> bool:

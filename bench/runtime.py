@@ -1,0 +1,190 @@
+"""Runtime benchmarks (printed, not asserted). Run: .venv/bin/python bench/runtime.py [--json]
+
+1. A hardware-in-the-loop run: `robot-stack sim-firmware --protocol odrive-can` as a separate
+   process, the runtime (bundled ONNX policy, paper-env2, (0,0) → (28,28) → (0,0)) at 100 Hz
+   over python-can's slcan interface on the pty, for --seconds (default 60). Measured in a child
+   process that never imports torch: per-tick compute of each stage (read, EKF, navigate =
+   observation + policy + primitive, limiter, write, publish to a real ZenohSink), the observation
+   and the policy call at each decision, the whole tick, the loop period jitter |T − 10 ms|,
+   overruns, and the runtime's resident memory.
+2. Policy decision latency, batch 1, one thread, on the bundled network: onnxruntime (what the
+   robot runs) vs torch eager (the training network, weights from the ONNX file) vs numpy.
+
+Targets (issue 5): tick compute p99 < 1 ms; onnxruntime decision p50 ≤ 15 µs; no overruns at
+100 Hz in a 60 s HIL run. This machine is shared (2 cores): the load average is printed too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+DEPLOY = ROOT / "deploy"
+
+
+def pct(values: Any, q: float) -> float:
+    return float(np.percentile(np.asarray(values, dtype=np.float64), q)) if len(values) else float("nan")
+
+
+def us(values: Any) -> dict[str, float]:
+    return {"p50_us": pct(values, 50) * 1e6, "p99_us": pct(values, 99) * 1e6,
+            "max_us": pct(values, 100) * 1e6, "n": len(values)}
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+# ------------------------------------------------------------------------------------------
+def hil_part(seconds: float) -> dict[str, Any]:
+    """The HIL run; executed in a child process (no torch)."""
+    from robot_stack.app import build_runtime, run_mission
+    from robot_stack.cli.run_cmd import apply_overrides
+    from robot_stack.config import load_config
+    from robot_stack.demo import sim_firmware
+    from robot_stack.telemetry.zenoh_sink import ZenohSink
+
+    cfg = load_config(DEPLOY / "config" / "hil-odrive.toml")
+    cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, goals=((28, 28), (0, 0)),
+                                                               max_duration_s=seconds))
+    with tempfile.TemporaryDirectory() as tmp, \
+            sim_firmware("odrive-can", Path(tmp) / "gt.jsonl", Path(tmp)) as fw:
+        cfg = apply_overrides(cfg, fw.link, None)
+        sink = ZenohSink(cfg.robot.id, listen=("tcp/127.0.0.1:0",), queue_size=cfg.telemetry.queue_size)
+        rt = build_runtime(cfg, sink=sink, profile=True)
+        result = run_mission(rt, handle_signals=False)
+        loop = rt.loop
+        stages = loop.stages or {}
+        periods = np.asarray(loop.timing.periods_s)
+        return {
+            "stop_cause": str(result.cause), "duration_s": result.duration_s, "ticks": result.ticks,
+            "overruns": result.overruns, "deadline_misses": result.deadline_misses,
+            "goals_reached": rt.navigator.goal_index, "decisions": result.decisions,
+            "tick_compute": us(loop.timing.compute_s),
+            "stages": {name: us(v) for name, v in stages.items()},
+            "observation": us(rt.navigator.observe_s), "policy_act": us(rt.navigator.act_s),
+            "period_jitter": us(np.abs(periods - loop.period_s)),
+            "period_mean_ms": float(periods.mean() * 1e3) if len(periods) else float("nan"),
+            "telemetry_published": sink.stats.published, "telemetry_dropped": sink.stats.dropped,
+            "rss_mb": rss_mb(), "torch_loaded": "torch" in sys.modules,
+        }
+
+
+# ------------------------------------------------------------------------------------------
+def decision_latency(n: int = 20000) -> dict[str, Any]:
+    import onnx
+    from onnx import numpy_helper
+
+    from robot_stack.config import parse_config
+    from robot_stack.policy import load_onnx_policy
+
+    cfg = parse_config({"policy": {"kind": "onnx", "artifact": str(DEPLOY / "policy")}})
+    policy = load_onnx_policy(DEPLOY / "policy", cfg)
+    manifest = json.loads((DEPLOY / "policy" / "manifest.json").read_text())
+    obs = np.asarray(manifest["golden"]["observations"], dtype=np.float32)
+    graph = onnx.load(str(DEPLOY / "policy" / "policy.onnx")).graph
+    weights = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
+
+    def numpy_q(x: np.ndarray) -> np.ndarray:
+        h = np.maximum(weights["torso.0.weight"] @ x + weights["torso.0.bias"], 0.0)
+        h = np.maximum(weights["torso.2.weight"] @ h + weights["torso.2.bias"], 0.0)
+        adv = weights["advantage.weight"] @ h + weights["advantage.bias"]
+        return weights["value.weight"] @ h + weights["value.bias"] + adv - adv.mean()
+
+    import torch
+
+    from training.networks import QNetwork
+
+    torch.set_num_threads(1)
+    hidden = tuple(manifest["algorithm"]["hyperparameters"]["hidden"])
+    net = QNetwork(obs.shape[1], policy.spec.action_set.n, hidden, dueling=True)
+    net.load_state_dict({k: torch.from_numpy(v.copy()) for k, v in weights.items()})
+    net.eval()
+    t_obs = torch.from_numpy(obs)
+
+    def torch_q(i: int) -> np.ndarray:
+        with torch.inference_mode():
+            return net(t_obs[i:i + 1]).numpy()[0]  # type: ignore[no-any-return]
+
+    for i in range(len(obs)):  # the three agree before they are timed
+        q = policy.q_values(obs[i])
+        assert np.allclose(q, numpy_q(obs[i]), atol=1e-4)
+        assert np.allclose(q, torch_q(i), atol=1e-4)
+    out: dict[str, Any] = {}
+    for name, fn in (("onnxruntime", lambda i: policy.q_values(obs[i])), ("torch_eager", torch_q),
+                     ("numpy", lambda i: numpy_q(obs[i]))):
+        for i in range(500):
+            fn(i % len(obs))
+        times = np.empty(n)
+        for k in range(n):
+            t0 = time.perf_counter()
+            fn(k % len(obs))
+            times[k] = time.perf_counter() - t0
+        out[name] = us(times)
+    base = out["onnxruntime"]["p50_us"]
+    for name in ("torch_eager", "numpy"):
+        out[name]["p50_vs_onnxruntime"] = out[name]["p50_us"] / base
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--seconds", type=float, default=60.0, help="length of the HIL run (default 60)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--part", choices=("hil",), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.part == "hil":
+        print(json.dumps(hil_part(args.seconds)))
+        return 0
+    load_before = os.getloadavg()
+    child = subprocess.run([sys.executable, __file__, "--part", "hil", "--seconds", str(args.seconds)],
+                           capture_output=True, text=True, timeout=args.seconds + 120, check=True)
+    hil = json.loads(child.stdout.strip().splitlines()[-1])
+    latency = decision_latency()
+    report = {"hil_odrive_slcan_100hz": hil, "decision_latency": latency,
+              "loadavg_1min_before_after": [load_before[0], os.getloadavg()[0]], "cpus": os.cpu_count()}
+    if args.json:
+        print(json.dumps(report))
+        return 0
+    h = hil
+    print(f"HIL run, ODrive CANSimple over slcan on a pty, 100 Hz, {h['duration_s']:.1f} s "
+          f"({h['stop_cause']}, {h['goals_reached']} goals, {h['decisions']} decisions); "
+          f"load average {report['loadavg_1min_before_after'][0]:.2f} → "
+          f"{report['loadavg_1min_before_after'][1]:.2f} on {report['cpus']} CPUs")
+    print(f"  {'stage':<14}{'p50 µs':>10}{'p99 µs':>10}{'max µs':>10}")
+    rows = [*h["stages"].items(), ("observation*", h["observation"]), ("policy act*", h["policy_act"]),
+            ("tick total", h["tick_compute"])]
+    for name, st in rows:
+        print(f"  {name:<14}{st['p50_us']:>10.1f}{st['p99_us']:>10.1f}{st['max_us']:>10.1f}")
+    print("  (* at decisions only; 'navigate' includes them on those ticks)   target: tick p99 < 1000 µs")
+    j = h["period_jitter"]
+    print(f"  period: mean {h['period_mean_ms']:.3f} ms, jitter |T-10 ms| p50 {j['p50_us']:.0f} µs, "
+          f"p99 {j['p99_us']:.0f} µs, max {j['max_us']:.0f} µs; overruns {h['overruns']} "
+          f"(deadline misses {h['deadline_misses']}) in {h['ticks']} ticks   target: 0 overruns")
+    print(f"  telemetry: {h['telemetry_published']} records published, {h['telemetry_dropped']} dropped; "
+          f"runtime RSS {h['rss_mb']:.0f} MB (torch loaded: {h['torch_loaded']})")
+    print("Policy decision latency, batch 1, one thread (bundled network)")
+    for name, st in latency.items():
+        ratio = f"  ×{st['p50_vs_onnxruntime']:.2f} of onnxruntime" if "p50_vs_onnxruntime" in st else ""
+        print(f"  {name:<12} p50 {st['p50_us']:7.1f} µs  p99 {st['p99_us']:7.1f} µs{ratio}")
+    print("  target: onnxruntime p50 ≤ 15 µs")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
