@@ -30,14 +30,14 @@ OBSTACLE_SOURCES = ("none", "simulated", "topic")
 class RobotConfig:
     """[robot]: identity, geometry and the limits of the final speed limiter."""
 
-    id: str = "robot1"
-    wheel_radius_m: float = 0.05
-    wheel_separation_m: float = 0.30
-    max_linear_speed_m_s: float = 0.8
-    max_angular_speed_rad_s: float = 3.0
-    max_linear_accel_m_s2: float = 1.0
-    max_angular_accel_rad_s2: float = 6.0
-    max_wheel_speed_rad_s: float = 25.0
+    id: str = "robot1"                     # telemetry key segment: robot/<id>/...
+    wheel_radius_m: float = 0.05           # measured on the robot
+    wheel_separation_m: float = 0.30       # track width: between the wheels' contact points
+    max_linear_speed_m_s: float = 0.8      # limiter and trajectory model bound on v
+    max_angular_speed_rad_s: float = 3.0   # bound on ω
+    max_linear_accel_m_s2: float = 1.0     # bound on dv/dt
+    max_angular_accel_rad_s2: float = 6.0  # bound on dω/dt
+    max_wheel_speed_rad_s: float = 25.0    # both wheels scale down together above this
 
 
 @dataclass(frozen=True)
@@ -45,14 +45,14 @@ class MissionConfig:
     """[mission]: the map, where the robot starts and where it must go, moving obstacles."""
 
     map: str = "paper-env2"          # preset name or map file (relative to the config file)
-    map_seed: int = 0
+    map_seed: int = 0                 # which map of a preset / random:WxH:N
     cell_size_m: float = 0.0          # 0 = the map's own (presets: 0.25 m)
-    start: Cell = (0, 0)
-    start_yaw_deg: float = 0.0
-    goals: tuple[Cell, ...] = ((28, 28),)
+    start: Cell = (0, 0)              # cell (x, y), y from the bottom; the robot stands at its centre
+    start_yaw_deg: float = 0.0        # heading at start, counter-clockwise from +x
+    goals: tuple[Cell, ...] = ((28, 28),)  # visited in order
     obstacle_source: str = "none"     # none | simulated | topic (robot/<id>/obstacles)
     moving_obstacles: int = 0         # simulated movers
-    obstacle_seed: int = 0
+    obstacle_seed: int = 0            # seed of the simulated movers
     max_duration_s: float = 300.0     # mission time limit; the loop stops the wheels after it
 
 
@@ -72,7 +72,7 @@ class PolicyConfig:
 class LoopConfig:
     """[loop]: control loop timing."""
 
-    rate_hz: float = 100.0
+    rate_hz: float = 100.0            # control loop rate (absolute deadlines)
 
 
 @dataclass(frozen=True)
@@ -90,14 +90,14 @@ class MotionConfig:
 class EkfConfig:
     """[ekf]: noise of the pose filter (see robot_stack/estimation/ekf.py)."""
 
-    use_gyro: bool = False
-    wheel_var_per_m: float = 1e-4
-    wheel_floor_std_m: float = 1e-4
-    gyro_std_rad_s: float = 0.01
-    gyro_bias_walk_rad_s2: float = 1e-4
-    initial_pos_std_m: float = 0.01
-    initial_yaw_std_rad: float = 0.01
-    initial_bias_std_rad_s: float = 0.02
+    use_gyro: bool = False               # fuse the gyro (in-process sim only: drives have none)
+    wheel_var_per_m: float = 1e-4        # variance (m²) of a wheel's travel per metre travelled
+    wheel_floor_std_m: float = 1e-4      # per-step std of a wheel's travel (quantisation)
+    gyro_std_rad_s: float = 0.01         # gyro white noise per sample
+    gyro_bias_walk_rad_s2: float = 1e-4  # gyro bias random walk; 0 holds the bias
+    initial_pos_std_m: float = 0.01      # start position uncertainty
+    initial_yaw_std_rad: float = 0.01    # start heading uncertainty
+    initial_bias_std_rad_s: float = 0.02  # gyro bias uncertainty; 0 = calibrated gyro
 
 
 @dataclass(frozen=True)
@@ -113,13 +113,13 @@ class SafetyConfig:
 class SimDriverConfig:
     """[driver.sim]: the in-process simulated plant (sim_bridge.plant.PlantParams subset)."""
 
-    seed: int = 0
-    motor_time_constant_s: float = 0.05
-    slip_std: float = 0.0
-    wheel_speed_noise_std: float = 0.0
-    radius_mismatch: float = 0.0
-    gyro_noise_std: float = 0.0
-    gyro_bias_rad_s: float = 0.0
+    seed: int = 0                      # plant noise seed
+    motor_time_constant_s: float = 0.05  # wheel velocity lag
+    slip_std: float = 0.0              # fractional slip (slowly varying, 0.5 s patches)
+    wheel_speed_noise_std: float = 0.0  # rad/s on reported wheel speeds
+    radius_mismatch: float = 0.0       # right wheel radius = r·(1 + this)
+    gyro_noise_std: float = 0.0        # rad/s per gyro sample
+    gyro_bias_rad_s: float = 0.0       # constant gyro bias
 
 
 @dataclass(frozen=True)
@@ -161,7 +161,7 @@ class RoboclawConfig:
 class DriverConfig:
     """[driver]: which motor controller, and its link."""
 
-    kind: str = "sim"
+    kind: str = "sim"                  # sim | odrive-can | roboclaw-serial
     sim: SimDriverConfig = field(default_factory=SimDriverConfig)
     odrive: OdriveConfig = field(default_factory=OdriveConfig)
     roboclaw: RoboclawConfig = field(default_factory=RoboclawConfig)
@@ -171,12 +171,12 @@ class DriverConfig:
 class TelemetryConfig:
     """[telemetry]: the zenoh session (loopback by default; scouting always off)."""
 
-    enabled: bool = True
+    enabled: bool = True                             # false: no zenoh session at all
     mode: str = "peer"                               # peer | client | router
-    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
-    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)  # where monitors connect
+    connect: tuple[str, ...] = ()                    # routers/peers to connect to
     allow_non_loopback: bool = False                 # set true on a robot reachable over a LAN
-    queue_size: int = 4096
+    queue_size: int = 4096                           # records buffered, drop-oldest beyond
 
 
 @dataclass(frozen=True)
