@@ -7,7 +7,9 @@
    observation + policy + primitive, limiter, write, publish to a real ZenohSink), the observation
    and the policy call at each decision, the whole tick, the loop period jitter |T − 10 ms|,
    overruns, and the runtime's resident memory.
-2. Policy decision latency, batch 1, one thread, on the bundled network: onnxruntime (what the
+2. The same mission with the in-process simulated drive in one thread (fake clock): the runtime's
+   own compute per stage, without link threads or another process competing for the CPU.
+3. Policy decision latency, batch 1, one thread, on the bundled network: onnxruntime (what the
    robot runs) vs torch eager (the training network, weights from the ONNX file) vs numpy.
 
 Targets (issue 5): tick compute p99 < 1 ms; onnxruntime decision p50 ≤ 15 µs; no overruns at
@@ -84,6 +86,26 @@ def hil_part(seconds: float) -> dict[str, Any]:
         }
 
 
+def sim_part() -> dict[str, Any]:
+    """The same mission in one thread: the in-process simulated drive (its 'read' includes
+    stepping the plant's physics), a fake clock, a NullSink. No link threads compete for the
+    interpreter, so this is the runtime's own compute."""
+    from robot_stack.app import build_runtime, run_mission
+    from robot_stack.clock import FakeClock
+    from robot_stack.config import load_config
+    from robot_stack.telemetry.sink import NullSink
+
+    cfg = load_config(DEPLOY / "config" / "sim.toml")
+    cfg = dataclasses.replace(cfg, telemetry=dataclasses.replace(cfg.telemetry, enabled=False))
+    rt = build_runtime(cfg, clock=FakeClock(), sink=NullSink(), profile=True)
+    result = run_mission(rt, handle_signals=False)
+    stages = rt.loop.stages or {}
+    total = np.sum([np.asarray(v) for v in stages.values()], axis=0)
+    return {"stop_cause": str(result.cause), "ticks": result.ticks,
+            "stages": {name: us(v) for name, v in stages.items()}, "tick_compute": us(total),
+            "observation": us(rt.navigator.observe_s), "policy_act": us(rt.navigator.act_s)}
+
+
 # ------------------------------------------------------------------------------------------
 def decision_latency(n: int = 20000) -> dict[str, Any]:
     import onnx
@@ -151,12 +173,13 @@ def main() -> int:
     if args.part == "hil":
         print(json.dumps(hil_part(args.seconds)))
         return 0
+    sim = sim_part()
     load_before = os.getloadavg()
     child = subprocess.run([sys.executable, __file__, "--part", "hil", "--seconds", str(args.seconds)],
                            capture_output=True, text=True, timeout=args.seconds + 120, check=True)
     hil = json.loads(child.stdout.strip().splitlines()[-1])
     latency = decision_latency()
-    report = {"hil_odrive_slcan_100hz": hil, "decision_latency": latency,
+    report = {"hil_odrive_slcan_100hz": hil, "in_process_sim": sim, "decision_latency": latency,
               "loadavg_1min_before_after": [load_before[0], os.getloadavg()[0]], "cpus": os.cpu_count()}
     if args.json:
         print(json.dumps(report))
@@ -178,6 +201,13 @@ def main() -> int:
           f"(deadline misses {h['deadline_misses']}) in {h['ticks']} ticks   target: 0 overruns")
     print(f"  telemetry: {h['telemetry_published']} records published, {h['telemetry_dropped']} dropped; "
           f"runtime RSS {h['rss_mb']:.0f} MB (torch loaded: {h['torch_loaded']})")
+    print(f"In-process simulated drive, one thread, fake clock ({sim['ticks']} ticks, {sim['stop_cause']})")
+    print(f"  {'stage':<14}{'p50 µs':>10}{'p99 µs':>10}{'max µs':>10}")
+    rows = [*sim["stages"].items(), ("observation*", sim["observation"]), ("policy act*", sim["policy_act"]),
+            ("tick total", sim["tick_compute"])]
+    for name, st in rows:
+        print(f"  {name:<14}{st['p50_us']:>10.1f}{st['p99_us']:>10.1f}{st['max_us']:>10.1f}")
+    print("  ('read' here includes the plant's physics: ten 1 ms substeps per tick)")
     print("Policy decision latency, batch 1, one thread (bundled network)")
     for name, st in latency.items():
         ratio = f"  ×{st['p50_vs_onnxruntime']:.2f} of onnxruntime" if "p50_vs_onnxruntime" in st else ""
