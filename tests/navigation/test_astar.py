@@ -12,6 +12,7 @@ from hypothesis import given, settings
 from robot_stack.errors import UserInputError
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners import GridGraph, astar, dijkstra, geodesic_distance
+from robot_stack.navigation.planners.grid_graph import _FAR
 
 from .strategies import grid_with_endpoints
 
@@ -177,15 +178,14 @@ def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
     for _ in range(8):
         (sy, sx), (gy, gx) = free[rng.integers(0, len(free), 2)]
         start, goal = (int(sx), int(sy)), (int(gx), int(gy))
-        ref = astar(grid, start, goal, 8)
+        ref = dijkstra(grid, start, goal, 8)  # independent of the neighbour codes (numpy path here)
         got = graph.astar(start, goal)
         assert got.found == ref.found
         if ref.found:
             assert got.cost == pytest.approx(ref.cost, abs=1e-9)
             assert assert_valid_path(grid, got.path, start, goal, 8) == pytest.approx(got.cost, abs=1e-9)
-    assert graph._buffers is not None
-    g, parent, arrive, closed = graph._buffers
-    assert all(math.isinf(v) for v in g)
-    assert set(parent) == {-1}
-    assert set(arrive) == {8}
+    buffers = graph._search._buffers
+    assert buffers is not None
+    g, _parent, _arrive, closed = buffers  # parent and arrival are written before they are read
+    assert set(g) == {_FAR}
     assert set(closed) == {0}

@@ -1,167 +1,246 @@
-"""A map's neighbour lists built once, for many shortest-path queries on the same map.
+"""The A* search loop over a map's neighbour codes, and `GridGraph`: one map, many queries.
 
-`GridGraph(grid).astar(start, goal)` returns the same optimal cost as `astar(grid, start, goal)`
-(same moves, heuristic, equal-f LIFO tie-breaking), faster per query: it skips the free-cell and
-corner checks, and in 8-connected mode expands only *canonical* successors (Sturtevant & Rabin
-2016, the ordering behind jump point search): of the neighbours of a cell entered along
-direction d, it keeps those no equal-cost path reaches without it. With corner cutting
-forbidden (a diagonal needs both orthogonal neighbours free):
+A map is reduced to one byte per (padded) cell: which of its 8 neighbours are free
+(`layout.neighbour_codes`). Everything else a cell's expansion needs, the legal steps under the
+no-corner-cutting rule *and* the canonical-successor pruning, is a function of that byte and
+of the heading the cell was entered along, so it is precomputed once per map width in a
+9 × 256 table of step tuples (`_successor_rows`). The search loop then does one table lookup
+per expanded cell and touches no per-cell Python objects besides its own work arrays, which
+keeps it fast even when the map's data are cold in the CPU caches.
+
+Canonical successors (Sturtevant & Rabin 2016, the ordering behind jump point search), for the
+8-connected grid without corner cutting (a diagonal step needs both orthogonal neighbours free):
 
 - entered diagonally along (dx, dy): continue along (dx, 0), (0, dy) and (dx, dy);
 - entered straight along d: continue along d; and for a side s whose cell is free while the
   cell behind it (s − d) is blocked (a "forced" neighbour), also along s and d + s;
-- the start cell: all neighbours.
+- the start cell: every neighbour.
 
-The path may differ from `astar`'s among equal-cost paths (deterministically). Building is
-O(cells) Python work (a few ms per 1,000 cells, ~100 bytes per cell per direction); queries are
-reuse work arrays on large maps, so one graph serves one query at a time (not thread-safe);
-the map must not change.
+Every pruned neighbour is reached at no greater cost through the cell's predecessor, so costs
+are unchanged (the tests compare with the unpruned Dijkstra). 4-connected search expands all.
+
+Costs are exact integers: a path of a axis steps and b diagonals costs a·S + b·D with S = 2^k
+and D = ⌊√2·S⌋. Two such sums order exactly as the real costs a + b√2 whenever S > 2.5·N² for
+N the most steps either has (|p + q√2| ≥ 1/(|p| + √2|q|) for integers p, q not both 0), so k
+is picked from the map size; equal real costs give equal integers, so f ties are exact. The
+octile heuristic is the integer cost of the obstacle-free octile path, hence still consistent.
+An open-list entry is one int, f << bits | cell, so the heap compares ints, not tuples.
+
+Ties are broken deterministically (same inputs, same path): cells whose f equals the current
+minimum f go on a LIFO stack that is drained before the heap is touched (depth first towards
+the goal, successors in the table's order); heap ties fall to the lower flat index. The equal-f
+stack also saves most heap operations on open maps.
 """
 
 from __future__ import annotations
 
+import math
+import threading
+from functools import lru_cache
 from heapq import heappop, heappush
 
-import numpy as np
-
 from robot_stack.navigation.grid import Cell, GridMap
-from robot_stack.navigation.planners.astar import _TIE, INF, _h
-from robot_stack.navigation.planners.layout import HEADINGS, PaddedGrid
+from robot_stack.navigation.planners.layout import HEADINGS, neighbour_bit, neighbour_codes
 from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_connectivity, check_endpoint
 
-# One successor: (flat index j, step cost, padded x_j, padded y_j, heading index of the step).
-_Entry = tuple[int, float, int, int, int]
-_START = 8  # arrival "direction" of the start cell: every neighbour is a successor
-_REUSE_CELLS = 1 << 14  # from this many (padded) cells on, queries reuse their work arrays
+# One step: (flat offset, integer cost, dx, dy, heading index).
+_Step = tuple[int, int, int, int, int]
+_START = 8                # arrival "heading" of the start cell: every neighbour is a successor
+_FAR = 1 << 256           # g of an unreached cell: above any integer path cost
+_REUSE_CELLS = 1 << 14    # from this many (padded) cells on, queries reuse their work arrays
+
+
+class MapSearch:
+    """Integer-cost A* over one occupancy array (see module docstring).
+
+    Built in O(cells) numpy work (tens of µs on 30×30, ~1 ms on 512×512); the array must not
+    change afterwards. Large maps keep their work arrays between queries (reset after each,
+    even on an exception); a query that finds them in use by another thread allocates its own.
+    """
+
+    def __init__(self, occupied: bytes, height: int, width: int, connectivity: int) -> None:
+        """occupied: the (height, width) bool occupancy as row-major bytes (`ndarray.tobytes()`)."""
+        # Cells are indexed y·width + x: the neighbour codes say which steps stay on the map.
+        self.width, self.height, self.stride = width, height, width
+        self.size = n = width * height
+        self._codes = neighbour_codes(occupied, height, width)
+        # Exactness needs S > 2.5·N² with N ≥ the steps of any path or heuristic (module docstring).
+        k = 2 * (n + width + height).bit_length() + 2
+        self._scale = 1 << k
+        self._diag = math.isqrt(2 << (2 * k))  # ⌊√2·2^k⌋
+        self._bits = n.bit_length()
+        self._rows = _successor_rows(self.stride, connectivity, k)
+        self._buffers: tuple[list[int], list[int], bytearray, bytearray] | None = None
+        self._lock = threading.Lock()
+
+    def search(self, start: Cell, goal: Cell) -> PlanResult:
+        """A* from `start` to `goal`, both in-map free cells (the caller checks). Blocking, pure CPU."""
+        stride, n = self.stride, self.size
+        s, t = start[1] * stride + start[0], goal[1] * stride + goal[0]
+        if n < _REUSE_CELLS or not self._lock.acquire(blocking=False):
+            return self._run(s, t, [_FAR] * n, [-1] * n, bytearray(n), bytearray(n), False)
+        try:
+            if self._buffers is None:
+                self._buffers = ([_FAR] * n, [-1] * n, bytearray(n), bytearray(n))
+            # Only g and closed must be clean: parent and arrival are written before they are read.
+            return self._run(s, t, *self._buffers, True)
+        finally:
+            self._lock.release()
+
+    def _run(self, s: int, t: int, g: list[int], parent: list[int], arrive: bytearray,
+             closed: bytearray, reset: bool) -> PlanResult:
+        rows, codes, stride = self._rows, self._codes, self.stride
+        S, R = self._scale, self._diag - self._scale
+        bits = self._bits
+        low = (1 << bits) - 1
+        gy, gx = divmod(t, stride)
+        sy, sx = divmod(s, stride)
+        hx, hy = abs(sx - gx), abs(sy - gy)
+        lim = hx * S + hy * R if hx > hy else hy * S + hx * R  # the current minimum f
+        g[s] = 0
+        arrive[s] = _START
+        heap: list[int] = []
+        stack = [s]
+        push, pop = stack.append, stack.pop
+        order: list[int] = []  # expanded cells: the work measure, and what to reset
+        expand = order.append
+        try:
+            while True:
+                if stack:
+                    i = pop()
+                elif heap:
+                    key = heappop(heap)
+                    i = key & low
+                    lim = key >> bits
+                else:
+                    break
+                if closed[i]:
+                    continue  # a stale entry: i was reached more cheaply since it was pushed
+                closed[i] = 1
+                expand(i)
+                if i == t:
+                    break
+                gi = g[i]
+                yi, xi = divmod(i, stride)
+                xi -= gx
+                yi -= gy
+                for off, cost, dx, dy, k in rows[arrive[i] << 8 | codes[i]]:
+                    j = i + off
+                    ng = gi + cost
+                    # No closed check needed: a closed cell already holds its optimal g.
+                    if ng < g[j]:
+                        g[j] = ng
+                        parent[j] = i
+                        arrive[j] = k
+                        hx = xi + dx
+                        hy = yi + dy
+                        if hx < 0:
+                            hx = -hx
+                        if hy < 0:
+                            hy = -hy
+                        f = ng + (hx * S + hy * R if hx > hy else hy * S + hx * R)
+                        if f == lim:  # f ≥ lim always (consistent heuristic): a tie
+                            push(j)
+                        else:
+                            heappush(heap, f << bits | j)
+            if not closed[t]:
+                return PlanResult(found=False, expanded=len(order))
+            path, i = [], t
+            while i != s:
+                y, x = divmod(i, stride)
+                path.append((x, y))
+                i = parent[i]
+            path.append((sx, sy))
+            path.reverse()
+            # g[t] = a·S + b·D = L·S + b·(D − S) for L = a + b steps: recover b, the diagonals.
+            steps = len(path) - 1
+            diagonals = (g[t] - steps * S) // R
+            return PlanResult(found=True, path=path, cost=(steps - diagonals) + diagonals * SQRT2,
+                              expanded=len(order))
+        finally:
+            if reset:
+                # Every cell with a g is expanded (closed) or still waits on the heap or stack.
+                for i in order:
+                    g[i] = _FAR
+                    closed[i] = 0
+                for key in heap:
+                    g[key & low] = _FAR
+                for i in stack:
+                    g[i] = _FAR
 
 
 class GridGraph:
-    """Precomputed successor lists of one map (see module docstring)."""
+    """One map prepared for many A* queries (see module docstring); `astar()` caches these too.
+
+    The map must not change afterwards. Thread-safe (queries that overlap allocate their own
+    work arrays).
+    """
 
     def __init__(self, grid: GridMap, connectivity: int = 8) -> None:
         """Raises UserInputError if connectivity is not 4 or 8."""
         check_connectivity(connectivity)
         self.grid = grid
         self.connectivity = connectivity
-        pg = PaddedGrid(grid)
-        self._pg = pg
-        self._buffers: tuple[list[float], list[int], bytearray, bytearray] | None = None
-        self._touched: list[int] = []
-        free, stride = pg.free, pg.stride
-        self._cells = [(i % stride - 1, i // stride - 1) for i in range(pg.size)]
-        headings = range(0, 8, 1 if connectivity == 8 else 2)
-        # _succ[i][k]: successors of cell i entered along heading k (k = 8 for the start).
-        self._succ: list[tuple[tuple[_Entry, ...], ...]] = [()] * pg.size
-        for i in np.flatnonzero(pg.free_array).tolist():
-            step: dict[int, _Entry] = {}
-            for k in headings:
-                dx, dy = HEADINGS[k]
-                j = i + dx + dy * stride
-                if free[j] and (not (dx and dy) or (free[i + dx] and free[i + dy * stride])):
-                    step[k] = (j, SQRT2 if dx and dy else 1.0, j % stride, j // stride, k)
-            everything = tuple(step[k] for k in headings if k in step)
-            if connectivity == 4:
-                self._succ[i] = (everything,) * 9
-                continue
-            rows: list[tuple[_Entry, ...]] = []
-            for k in range(8):
-                dx, dy = HEADINGS[k]
-                if dx and dy:
-                    keep = [HEADINGS.index((dx, 0)), HEADINGS.index((0, dy)), k]
-                else:
-                    keep = [k]
-                    for sx, sy in ((0, 1), (0, -1)) if dx else ((1, 0), (-1, 0)):
-                        side = i + sx + sy * stride
-                        if free[side] and not free[side - dx - dy * stride]:
-                            keep += [HEADINGS.index((sx, sy)), HEADINGS.index((dx + sx, dy + sy))]
-                rows.append(tuple(step[m] for m in keep if m in step))
-            rows.append(everything)
-            self._succ[i] = tuple(rows)
+        h, w = grid.occupied.shape
+        self._search = MapSearch(grid.occupied.tobytes(), h, w, connectivity)
 
     def astar(self, start: Cell, goal: Cell) -> PlanResult:
-        """Shortest path as `astar(self.grid, start, goal, self.connectivity)` (same cost).
+        """Shortest path as `astar(self.grid, start, goal, self.connectivity)` (same cost and path).
 
-        Raises UserInputError if start or goal is outside the map or blocked.
+        Blocking, pure CPU. Raises UserInputError if start or goal is outside the map or blocked.
         """
-        pg = self._pg
-        w, h, stride, free = pg.width, pg.height, pg.stride, pg.free
+        occ = self.grid.occupied
         (sx, sy), (gx, gy) = start, goal
-        if not (0 <= sx < w and 0 <= sy < h and 0 <= gx < w and 0 <= gy < h):
+        h, w = occ.shape
+        if not (0 <= sx < w and 0 <= sy < h and 0 <= gx < w and 0 <= gy < h) or occ[sy, sx] or occ[gy, gx]:
             check_endpoint(self.grid, start, "start")  # raises with the message
             check_endpoint(self.grid, goal, "goal")
-        s, t = (sy + 1) * stride + sx + 1, (gy + 1) * stride + gx + 1
-        if not (free[s] and free[t]):
-            check_endpoint(self.grid, start, "start")
-            check_endpoint(self.grid, goal, "goal")
-        n = pg.size
-        # On large maps allocating the per-cell arrays dominates short queries, so they are
-        # kept between queries and only the cells a query touched are reset afterwards.
-        reuse = n >= _REUSE_CELLS
-        if reuse:
-            if self._buffers is None:
-                self._buffers = ([INF] * n, [-1] * n, bytearray([_START]) * n, bytearray(n))
-            g, parent, arrive, closed = self._buffers
-        else:
-            g, parent, arrive, closed = [INF] * n, [-1] * n, bytearray([_START]) * n, bytearray(n)
-        try:
-            return self._run(s, t, start, goal, g, parent, arrive, closed)
-        finally:
-            if reuse:
-                for j in self._touched:
-                    g[j], parent[j], arrive[j], closed[j] = INF, -1, _START, 0
-                self._touched = []
+        return self._search.search(start, goal)
 
-    def _run(self, s: int, t: int, start: Cell, goal: Cell, g: list[float], parent: list[int],
-             arrive: bytearray, closed: bytearray) -> PlanResult:
-        succ, octile = self._succ, self.connectivity == 8
-        r = SQRT2 - 1.0 if octile else 1.0  # max + r·min: octile or Manhattan
-        gx, gy = goal[0] + 1, goal[1] + 1  # padded coordinates, as stored in the entries
-        g[s] = 0.0
-        done = self._touched = [s]  # every cell whose g is set, for the reset (even on an exception)
-        heap: list[tuple[float, int]] = []
-        stack = [s]
-        push, pop = stack.append, stack.pop
-        lim = _h(start[0] - goal[0], start[1] - goal[1], octile) + _TIE
-        expanded = 0
-        while True:
-            if stack:
-                i = pop()
-            elif heap:
-                f, i = heappop(heap)
-                lim = f + _TIE
+
+@lru_cache(maxsize=32)
+def _successor_rows(stride: int, connectivity: int, k: int) -> list[tuple[_Step, ...]]:
+    """rows[arrival << 8 | code]: the steps to take from a cell entered along heading `arrival`
+    (8 for the start) whose neighbours are free as in `code`: legal steps only (target free,
+    no corner cut), canonical successors only in 8-connected mode. Costs scaled by 2^k."""
+    scale = 1 << k
+    diag = math.isqrt(2 << (2 * k))
+    steps = [(dx + dy * stride, diag if dx and dy else scale, dx, dy, h)
+             for h, (dx, dy) in enumerate(HEADINGS)]
+    by_headings: dict[tuple[int, ...], tuple[_Step, ...]] = {}
+    rows: list[tuple[_Step, ...]] = []
+    for hs in _heading_rows(connectivity):
+        row = by_headings.get(hs)
+        if row is None:
+            row = by_headings[hs] = tuple(steps[h] for h in hs)
+        rows.append(row)
+    return rows
+
+
+@lru_cache(maxsize=2)
+def _heading_rows(connectivity: int) -> tuple[tuple[int, ...], ...]:
+    """As `_successor_rows`, as heading indices (independent of the map width)."""
+    def free(code: int, dx: int, dy: int) -> bool:
+        return bool(code >> neighbour_bit(dx, dy) & 1)
+
+    def legal(code: int, h: int) -> bool:
+        dx, dy = HEADINGS[h]
+        return free(code, dx, dy) and (not (dx and dy) or (free(code, dx, 0) and free(code, 0, dy)))
+
+    everything = range(0, 8, 1 if connectivity == 8 else 2)
+    out: list[tuple[int, ...]] = []
+    for arrival in range(9):
+        for code in range(256):
+            if arrival == _START or connectivity == 4:
+                cand = list(everything)
             else:
-                break
-            if closed[i]:
-                continue
-            closed[i] = 1
-            expanded += 1
-            if i == t:
-                break
-            gi = g[i]
-            for j, cost, hx, hy, k in succ[i][arrive[i]]:
-                ng = gi + cost
-                if ng < g[j]:
-                    if parent[j] < 0:
-                        done.append(j)
-                    g[j] = ng
-                    parent[j] = i
-                    arrive[j] = k
-                    hx -= gx
-                    hy -= gy
-                    if hx < 0:
-                        hx = -hx
-                    if hy < 0:
-                        hy = -hy
-                    f = ng + (hx + r * hy if hx > hy else hy + r * hx)
-                    if f <= lim:
-                        push(j)
-                    else:
-                        heappush(heap, (f, j))
-        if not closed[t]:
-            return PlanResult(found=False, expanded=expanded)
-        cells, path, i = self._cells, [], t
-        while i != -1:
-            path.append(cells[i])
-            i = parent[i]
-        path.reverse()
-        return PlanResult(found=True, path=path, cost=g[t], expanded=expanded)
+                dx, dy = HEADINGS[arrival]
+                if dx and dy:
+                    cand = [HEADINGS.index((dx, 0)), HEADINGS.index((0, dy)), arrival]
+                else:
+                    cand = [arrival]
+                    for sx, sy in ((0, 1), (0, -1)) if dx else ((1, 0), (-1, 0)):
+                        if free(code, sx, sy) and not free(code, sx - dx, sy - dy):  # forced
+                            cand += [HEADINGS.index((sx, sy)), HEADINGS.index((dx + sx, dy + sy))]
+            out.append(tuple(h for h in cand if legal(code, h)))
+    return tuple(out)

@@ -8,6 +8,7 @@ valid index and the inner loops need no bounds checks. Cell (x, y) has flat inde
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,6 +18,72 @@ from robot_stack.navigation.planners.result import SQRT2
 
 # (dx, dy) per heading index, counter-clockwise from +x in 45° steps (as navigation.actions).
 HEADINGS: tuple[Cell, ...] = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
+
+
+def neighbour_bit(dx: int, dy: int) -> int:
+    """The bit of neighbour (dx, dy) in a `neighbour_codes` byte: the row below is bits 0–2
+    (west to east), the cell's own row bits 3 (west) and 4 (east), the row above bits 5–7."""
+    return (dy + 1) * 3 + dx + 1 - (dy == 0 and dx > 0) - (dy > 0)
+
+
+def neighbour_codes(occupied: bytes, height: int, width: int) -> bytes:
+    """Per cell, index y·width + x (unpadded), a byte with bit `neighbour_bit(dx, dy)` set where
+    that neighbour is a free in-map cell.
+
+    occupied: the (height, width) bool occupancy as bytes, row-major (`ndarray.tobytes()`).
+    O(cells) work in C: big-int shifts on small maps, where a few big-int operations beat
+    numpy's per-call overhead, numpy on large ones.
+    """
+    n = width * height
+    if n > _BIGINT_CELLS:
+        return _codes_numpy(np.frombuffer(occupied, dtype=bool).reshape(height, width))
+    # One byte per cell (0 or 1) in a little-endian int: shifting it right by 8·offset − bit
+    # moves neighbour i + offset's flag to bit `bit` of byte i, for all cells at once. A step
+    # east of the last column would wrap to the next row's first, so east-side neighbours are
+    # read from a copy with column 0 cleared (and west-side ones with the last column cleared).
+    f = int.from_bytes(occupied.translate(_FREE_FLAG), "little")
+    not_first, not_last, everything = _row_masks(height, width)
+    east, west = f & not_first, f & not_last
+    acc = 0
+    for (dx, _), shift in zip(HEADINGS, _shifts(width), strict=True):
+        src = east if dx > 0 else west if dx < 0 else f
+        acc |= src >> shift if shift >= 0 else src << -shift
+    return (acc & everything).to_bytes(n, "little")
+
+
+_BIGINT_CELLS = 1 << 13
+_FREE_FLAG = bytes([1, 0]) + bytes(254)  # bytes.translate table: occupied byte 0/1 -> free flag 1/0
+
+
+@lru_cache(maxsize=64)
+def _shifts(width: int) -> tuple[int, ...]:
+    return tuple(8 * (dx + dy * width) - neighbour_bit(dx, dy) for dx, dy in HEADINGS)
+
+
+@lru_cache(maxsize=64)
+def _row_masks(height: int, width: int) -> tuple[int, int, int]:
+    """Big ints (one byte per cell): 0x01 except in column 0; except in the last column; all 0xff."""
+    first = bytes([0]) + bytes([1]) * (width - 1)
+    last = bytes([1]) * (width - 1) + bytes([0])
+    return (int.from_bytes(first * height, "little"), int.from_bytes(last * height, "little"),
+            (1 << (8 * width * height)) - 1)
+
+
+def _codes_numpy(occupied: NDArray[np.bool_]) -> bytes:
+    h, w = occupied.shape
+    stride = w + 2
+    n = stride * (h + 2)
+    free = np.zeros((h + 2, stride), dtype=np.uint8)
+    np.logical_not(occupied, out=free[1:-1, 1:-1], casting="unsafe")
+    f = free.ravel()
+    # On the padded grid: rows[i] = f[i-1], f[i], f[i+1] as bits 0-2; mid[i - 1] = f[i-1], f[i+1].
+    rows = np.zeros(n, dtype=np.uint8)
+    rows[1:-1] = f[:-2] | (f[1:-1] << 1) | (f[2:] << 2)
+    mid = f[:-2] | (f[2:] << 1)
+    codes = np.zeros(n, dtype=np.uint8)
+    codes[stride:-stride] = (rows[:-2 * stride] | (mid[stride - 1:n - stride - 1] << 3)
+                             | (rows[2 * stride:] << 5))
+    return codes.reshape(h + 2, stride)[1:-1, 1:-1].tobytes()
 
 
 @dataclass(frozen=True)
