@@ -186,6 +186,5 @@ def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
             assert assert_valid_path(grid, got.path, start, goal, 8) == pytest.approx(got.cost, abs=1e-9)
     buffers = graph._search._buffers
     assert buffers is not None
-    g, _parent, _arrive, closed = buffers  # parent and arrival are written before they are read
+    g, _arrive = buffers  # arrival headings are written before they are read
     assert set(g) == {_FAR}
-    assert set(closed) == {0}

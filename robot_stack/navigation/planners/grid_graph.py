@@ -39,6 +39,8 @@ import threading
 from functools import lru_cache
 from heapq import heappop, heappush
 
+import numpy as np
+
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners.layout import HEADINGS, neighbour_bit, neighbour_codes
 from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_connectivity, check_endpoint
@@ -70,7 +72,8 @@ class MapSearch:
         self._diag = math.isqrt(2 << (2 * k))  # ⌊√2·2^k⌋
         self._bits = n.bit_length()
         self._rows = _successor_rows(self.stride, connectivity, k)
-        self._buffers: tuple[list[int], list[int], bytearray, bytearray] | None = None
+        self._back = [dx + dy * width for dx, dy in HEADINGS]  # flat offset per heading
+        self._buffers: tuple[list[int], bytearray] | None = None
         self._lock = threading.Lock()
 
     def search(self, start: Cell, goal: Cell) -> PlanResult:
@@ -78,17 +81,18 @@ class MapSearch:
         stride, n = self.stride, self.size
         s, t = start[1] * stride + start[0], goal[1] * stride + goal[0]
         if n < _REUSE_CELLS or not self._lock.acquire(blocking=False):
-            return self._run(s, t, [_FAR] * n, [-1] * n, bytearray(n), bytearray(n), False)
+            return self._run(s, t, [_FAR] * n, bytearray(n), bytearray(n), False)
         try:
             if self._buffers is None:
-                self._buffers = ([_FAR] * n, [-1] * n, bytearray(n), bytearray(n))
-            # Only g and closed must be clean: parent and arrival are written before they are read.
-            return self._run(s, t, *self._buffers, True)
+                self._buffers = ([_FAR] * n, bytearray(n))
+            # g must be clean (reset after each query); arrival is written before it is read.
+            g, arrive = self._buffers
+            return self._run(s, t, g, arrive, bytearray(n), True)
         finally:
             self._lock.release()
 
-    def _run(self, s: int, t: int, g: list[int], parent: list[int], arrive: bytearray,
-             closed: bytearray, reset: bool) -> PlanResult:
+    def _run(self, s: int, t: int, g: list[int], arrive: bytearray, closed: bytearray,
+             reset: bool) -> PlanResult:
         rows, codes, stride = self._rows, self._codes, self.stride
         S, R = self._scale, self._diag - self._scale
         bits = self._bits
@@ -102,8 +106,7 @@ class MapSearch:
         heap: list[int] = []
         stack = [s]
         push, pop = stack.append, stack.pop
-        order: list[int] = []  # expanded cells: the work measure, and what to reset
-        expand = order.append
+        expanded = 0
         try:
             while True:
                 if stack:
@@ -117,7 +120,7 @@ class MapSearch:
                 if closed[i]:
                     continue  # a stale entry: i was reached more cheaply since it was pushed
                 closed[i] = 1
-                expand(i)
+                expanded += 1
                 if i == t:
                     break
                 gi = g[i]
@@ -130,8 +133,7 @@ class MapSearch:
                     # No closed check needed: a closed cell already holds its optimal g.
                     if ng < g[j]:
                         g[j] = ng
-                        parent[j] = i
-                        arrive[j] = k
+                        arrive[j] = k  # also the parent link: j came from j - offset(k)
                         hx = xi + dx
                         hy = yi + dy
                         if hx < 0:
@@ -144,25 +146,25 @@ class MapSearch:
                         else:
                             heappush(heap, f << bits | j)
             if not closed[t]:
-                return PlanResult(found=False, expanded=len(order))
+                return PlanResult(found=False, expanded=expanded)
+            back = self._back
             path, i = [], t
             while i != s:
                 y, x = divmod(i, stride)
                 path.append((x, y))
-                i = parent[i]
+                i -= back[arrive[i]]
             path.append((sx, sy))
             path.reverse()
             # g[t] = a·S + b·D = L·S + b·(D − S) for L = a + b steps: recover b, the diagonals.
             steps = len(path) - 1
             diagonals = (g[t] - steps * S) // R
             return PlanResult(found=True, path=path, cost=(steps - diagonals) + diagonals * SQRT2,
-                              expanded=len(order))
+                              expanded=expanded)
         finally:
             if reset:
                 # Every cell with a g is expanded (closed) or still waits on the heap or stack.
-                for i in order:
+                for i in np.flatnonzero(np.frombuffer(closed, dtype=np.uint8)).tolist():
                     g[i] = _FAR
-                    closed[i] = 0
                 for key in heap:
                     g[key & low] = _FAR
                 for i in stack:
