@@ -70,7 +70,6 @@ class MapSearch:
         k = 2 * (n + width + height).bit_length() + 2
         self._scale = 1 << k
         self._diag = math.isqrt(2 << (2 * k))  # ⌊√2·2^k⌋
-        self._bits = n.bit_length()
         self._rows = _successor_rows(self.stride, connectivity, k)
         self._back = [dx + dy * width for dx, dy in HEADINGS]  # flat offset per heading
         self._buffers: tuple[list[int], bytearray] | None = None
@@ -95,26 +94,28 @@ class MapSearch:
              reset: bool) -> PlanResult:
         rows, codes, stride = self._rows, self._codes, self.stride
         S, R = self._scale, self._diag - self._scale
-        bits = self._bits
-        low = (1 << bits) - 1
         gy, gx = divmod(t, stride)
         sy, sx = divmod(s, stride)
         hx, hy = abs(sx - gx), abs(sy - gy)
         lim = hx * S + hy * R if hx > hy else hy * S + hx * R  # the current minimum f
         g[s] = 0
         arrive[s] = _START
-        heap: list[int] = []
+        # The open list: one LIFO list of cells per f value, and a heap of the f values. The
+        # list of the current minimum f (`stack`) is drained first.
         stack = [s]
         push, pop = stack.append, stack.pop
+        buckets: dict[int, list[int]] = {}
+        levels: list[int] = []
         expanded = 0
         try:
             while True:
                 if stack:
                     i = pop()
-                elif heap:
-                    key = heappop(heap)
-                    i = key & low
-                    lim = key >> bits
+                elif levels:
+                    lim = heappop(levels)
+                    stack = buckets.pop(lim)
+                    push, pop = stack.append, stack.pop
+                    i = pop()
                 else:
                     break
                 if closed[i]:
@@ -144,7 +145,12 @@ class MapSearch:
                         if f == lim:  # f ≥ lim always (consistent heuristic): a tie
                             push(j)
                         else:
-                            heappush(heap, f << bits | j)
+                            level = buckets.get(f)
+                            if level is None:
+                                buckets[f] = [j]
+                                heappush(levels, f)
+                            else:
+                                level.append(j)
             if not closed[t]:
                 return PlanResult(found=False, expanded=expanded)
             back = self._back
@@ -165,10 +171,11 @@ class MapSearch:
                 # Every cell with a g is expanded (closed) or still waits on the heap or stack.
                 for i in np.flatnonzero(np.frombuffer(closed, dtype=np.uint8)).tolist():
                     g[i] = _FAR
-                for key in heap:
-                    g[key & low] = _FAR
                 for i in stack:
                     g[i] = _FAR
+                for level in buckets.values():
+                    for i in level:
+                        g[i] = _FAR
 
 
 class GridGraph:
