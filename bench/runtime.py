@@ -100,7 +100,9 @@ def sim_part() -> dict[str, Any]:
     rt = build_runtime(cfg, clock=FakeClock(), sink=NullSink(), profile=True)
     result = run_mission(rt, handle_signals=False)
     stages = rt.loop.stages or {}
-    total = np.sum([np.asarray(v) for v in stages.values()], axis=0)
+    # the last tick (goal reached) stops after 'navigate': align the stages on complete ticks
+    n = min(len(v) for v in stages.values())
+    total = np.sum([np.asarray(v)[:n] for v in stages.values()], axis=0)
     return {"stop_cause": str(result.cause), "ticks": result.ticks,
             "stages": {name: us(v) for name, v in stages.items()}, "tick_compute": us(total),
             "observation": us(rt.navigator.observe_s), "policy_act": us(rt.navigator.act_s)}

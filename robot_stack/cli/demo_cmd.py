@@ -112,7 +112,10 @@ def run(args: argparse.Namespace) -> int:
     cfg = apply_overrides(cfg, None, args.policy)
     t_wall = time.monotonic()
     # Telemetry first: if the port is taken, say so before starting anything else.
-    sink = build_sink(cfg, enabled=not args.no_telemetry)
+    try:
+        sink = build_sink(cfg, enabled=not args.no_telemetry)
+    except UserInputError as exc:
+        raise UserInputError(f"{exc}; or run the demo with --no-telemetry") from None
     try:
         with tempfile.TemporaryDirectory(prefix="robot-stack-demo-") as tmp:
             gt_path = Path(tmp) / "ground_truth.jsonl"

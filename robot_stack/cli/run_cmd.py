@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import sys
 from typing import Any
 
@@ -56,6 +57,21 @@ def result_dict(result: Any) -> dict[str, Any]:
             "final_pose": None if est is None else [est.pose.x_m, est.pose.y_m, est.pose.yaw_rad]}
 
 
+def planned_path(rt: Any) -> list[tuple[int, int]]:
+    """The policy's path on the grid from the start (for the `mission` record that monitors draw);
+    empty if the rollout fails: it is information, not a reason not to drive."""
+    from robot_stack.demo import rollout
+    from robot_stack.primitives import heading_index
+
+    m = rt.config.mission
+    try:
+        heading = heading_index(math.radians(m.start_yaw_deg))
+        cells, _ = rollout(rt.policy, rt.grid, m.start, heading, m.goals[0])
+    except Exception:
+        return []
+    return cells
+
+
 def run(args: argparse.Namespace) -> int:
     from firmware_interface.types import DriverError
     from robot_stack.app import build_runtime, run_mission
@@ -66,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = apply_overrides(load_config(args.config), args.link, args.policy)
     rt = build_runtime(cfg, telemetry=not args.no_telemetry)
     try:
-        result = run_mission(rt)
+        result = run_mission(rt, planned_path(rt))
     except DriverError as exc:
         raise UserInputError(f"{args.config}: [driver] {cfg.driver.kind}: {exc}") from None
     out = result_dict(result)
