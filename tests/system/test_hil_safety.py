@@ -94,3 +94,23 @@ def test_silent_link_stops_on_stale_feedback(tmp_path: Path) -> None:
         assert result is not None
         assert result["stop_cause"] in ("stale_feedback", "driver_timeout")
         wait_for(lambda: stopped(last_rows(gt)[0]), 3, "the wheels to stop")
+
+
+def test_a_frozen_runtime_is_stopped_by_the_drive_watchdog(tmp_path: Path) -> None:
+    """Stale commands over the wire: SIGSTOP freezes the runtime mid-drive; the ODrive watchdog
+    stops the wheels; after SIGCONT the runtime sees the latched fault and stops for good."""
+    with firmware(tmp_path, "odrive-can") as (fw, gt):
+        with runtime(hil_config(tmp_path, "odrive-can"), fw.link) as proc:
+            wait_for(lambda: moving(gt), 20, "the robot to move")
+            t_stop = send(proc, signal.SIGSTOP)
+            try:
+                wait_for(lambda: stopped(last_rows(gt)[0]), 3, "the watchdog to stop the wheels")
+            finally:
+                send(proc, signal.SIGCONT)
+            rc, result, err = result_of(proc, timeout_s=10)
+        zero = next(r for r in rows_after(gt, t_stop) if r["wheel_targets_rad_s"] == [0.0, 0.0])
+    assert 0.3 < zero["monotonic_s"] - t_stop < 1.0
+    assert all("WATCHDOG_TIMER_EXPIRED" in axis["errors"] for axis in zero["firmware"].values())
+    assert rc == 1, err
+    assert result is not None
+    assert result["stop_cause"] in ("driver_fault", "stale_feedback", "driver_timeout")
