@@ -188,3 +188,33 @@ def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
     assert buffers is not None
     g, _arrive = buffers  # arrival headings are written before they are read
     assert set(g) == {_FAR}
+
+
+@pytest.mark.parametrize("conn", [4, 8])
+def test_both_search_loops_and_work_array_reuse_match_dijkstra(monkeypatch: pytest.MonkeyPatch,
+                                                               conn: int) -> None:
+    from robot_stack.navigation.planners import grid_graph
+
+    rng = np.random.default_rng(11)
+    for table_entries, reuse_cells in ((0, 1 << 30), (0, 0), (1 << 30, 0)):
+        # table 0: the arithmetic-heuristic loop of large maps; reuse 0: shared, reset work arrays
+        monkeypatch.setattr(grid_graph, "_TABLE_ENTRIES", table_entries)
+        monkeypatch.setattr(grid_graph, "_REUSE_CELLS", reuse_cells)
+        for _ in range(6):
+            occ = rng.random((int(rng.integers(5, 25)), int(rng.integers(5, 25)))) < 0.3
+            grid = GridMap(occ)
+            graph = GridGraph(grid, conn)
+            free = np.argwhere(~occ)
+            for _ in range(5):
+                (sy, sx), (gy, gx) = free[rng.integers(0, len(free), 2)]
+                start, goal = (int(sx), int(sy)), (int(gx), int(gy))
+                ref, got = dijkstra(grid, start, goal, conn), graph.astar(start, goal)
+                assert got.found == ref.found
+                if ref.found:
+                    assert got.cost == pytest.approx(ref.cost, abs=1e-9)
+                    walked = assert_valid_path(grid, got.path, start, goal, conn)
+                    assert walked == pytest.approx(got.cost, abs=1e-9)
+            if reuse_cells == 0:
+                buffers = graph._search._buffers
+                assert buffers is not None
+                assert set(buffers[0]) == {_FAR}

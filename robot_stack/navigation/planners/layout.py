@@ -7,6 +7,7 @@ valid index and the inner loops need no bounds checks. Cell (x, y) has flat inde
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -145,3 +146,81 @@ class PaddedGrid:
         h = np.maximum(dx, dy) + (SQRT2 - 1.0) * np.minimum(dx, dy) if connectivity == 8 else dx + dy
         result: list[float] = h.tolist()
         return result
+
+
+# Step tables for `grid_graph.MapSearch`. A step is (flat offset, integer cost, dx, dy, heading)
+# in the arithmetic-heuristic form, or (flat offset, integer cost, octile-table offset, heading).
+Step = tuple[int, ...]
+START = 8  # arrival "heading" of the start cell: every neighbour is a successor
+
+
+@lru_cache(maxsize=32)
+def successor_rows(stride: int, connectivity: int, k: int, table_width: int) -> list[tuple[Step, ...]]:
+    """rows[arrival << 8 | code]: the steps to take from a cell entered along heading `arrival`
+    (START for the start) whose neighbours are free as in `code` (`neighbour_codes`): legal
+    steps only (target free, no corner cut), and only canonical successors in 8-connected mode.
+
+    Costs are scaled: 2^k per axis step, ⌊√2·2^k⌋ per diagonal. table_width: 0 for steps with
+    (dx, dy), else the row length of the `octile_table` whose offset dy·table_width + dx they carry.
+    """
+    scale = 1 << k
+    diag = math.isqrt(2 << (2 * k))
+    steps: list[Step] = [
+        (dx + dy * stride, diag if dx and dy else scale, dx, dy, h) if not table_width
+        else (dx + dy * stride, diag if dx and dy else scale, dy * table_width + dx, h)
+        for h, (dx, dy) in enumerate(HEADINGS)]
+    by_headings: dict[tuple[int, ...], tuple[Step, ...]] = {}
+    rows: list[tuple[Step, ...]] = []
+    for hs in _heading_rows(connectivity):
+        row = by_headings.get(hs)
+        if row is None:
+            row = by_headings[hs] = tuple(steps[h] for h in hs)
+        rows.append(row)
+    return rows
+
+
+@lru_cache(maxsize=2)
+def _heading_rows(connectivity: int) -> tuple[tuple[int, ...], ...]:
+    """As `successor_rows`, as heading indices (independent of the map)."""
+    def free(code: int, dx: int, dy: int) -> bool:
+        return bool(code >> neighbour_bit(dx, dy) & 1)
+
+    def legal(code: int, h: int) -> bool:
+        dx, dy = HEADINGS[h]
+        return free(code, dx, dy) and (not (dx and dy) or (free(code, dx, 0) and free(code, 0, dy)))
+
+    everything = range(0, 8, 1 if connectivity == 8 else 2)
+    out: list[tuple[int, ...]] = []
+    for arrival in range(9):
+        for code in range(256):
+            if arrival == START or connectivity == 4:
+                cand = list(everything)
+            else:
+                dx, dy = HEADINGS[arrival]
+                if dx and dy:
+                    cand = [HEADINGS.index((dx, 0)), HEADINGS.index((0, dy)), arrival]
+                else:
+                    cand = [arrival]
+                    for sx, sy in ((0, 1), (0, -1)) if dx else ((1, 0), (-1, 0)):
+                        if free(code, sx, sy) and not free(code, sx - dx, sy - dy):  # forced
+                            cand += [HEADINGS.index((sx, sy)), HEADINGS.index((dx + sx, dy + sy))]
+            out.append(tuple(h for h in cand if legal(code, h)))
+    return tuple(out)
+
+
+@lru_cache(maxsize=4)
+def octile_table(height: int, width: int, k: int, connectivity: int) -> tuple[list[int], list[int], int]:
+    """The heuristic as lookups, for maps small enough (a (2h+1)·(2w+1) list of ints).
+
+    Returns (table, index, centre): for cells i (y·width + x) and goal t, the octile (8) or
+    Manhattan (4) distance scaled by 2^k (axis 2^k, diagonal ⌊√2·2^k⌋) is
+    table[index[i] − index[t] + centre], and a step's table offset is dy·(2w+1) + dx.
+    """
+    scale = 1 << k
+    r = math.isqrt(2 << (2 * k)) - scale if connectivity == 8 else scale
+    ay = np.abs(np.arange(-height, height + 1, dtype=np.int64))[:, None]
+    ax = np.abs(np.arange(-width, width + 1, dtype=np.int64))[None, :]
+    table = np.where(ax > ay, ax * scale + ay * r, ay * scale + ax * r)  # fits: k ≤ 36 here
+    wide = 2 * width + 1
+    index = (np.arange(height)[:, None] * wide + np.arange(width)[None, :]).ravel()
+    return table.ravel().tolist(), index.tolist(), height * wide + width
