@@ -42,8 +42,8 @@ import numpy as np
 
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners.layout import (
-    HEADINGS,
     START,
+    heading_offsets,
     neighbour_codes,
     octile_table,
     successor_rows,
@@ -78,7 +78,7 @@ class MapSearch:
         if self._table:
             self._octile = octile_table(height, width, k, connectivity)
         self._rows = successor_rows(width, connectivity, k, 2 * width + 1 if self._table else 0)
-        self._back = [dx + dy * width for dx, dy in HEADINGS]  # flat offset per heading
+        self._back = heading_offsets(width)
         self._buffers: tuple[list[int], bytearray] | None = None
         self._lock = threading.Lock()
 
@@ -117,10 +117,16 @@ class MapSearch:
         if found < 0:
             return PlanResult(found=False, expanded=-found)
         w, back, path, i = self.width, self._back, [], t
-        while i != s:
-            y, x = divmod(i, w)
-            path.append((x, y))
-            i -= back[arrive[i]]  # the arrival heading is the parent link
+        if self._table:
+            cells = self._octile[3]
+            while i != s:
+                path.append(cells[i])
+                i -= back[arrive[i]]  # the arrival heading is the parent link
+        else:
+            while i != s:
+                y, x = divmod(i, w)
+                path.append((x, y))
+                i -= back[arrive[i]]
         path.append((s % w, s // w))
         path.reverse()
         # g[t] = a·S + b·D = L·S + b·(D − S) for L = a + b steps: recover b, the diagonals.
@@ -135,7 +141,7 @@ class MapSearch:
 
     def _run_table(self, s: int, t: int, g: list[int], arrive: bytearray, closed: bytearray) -> _Found:
         rows, codes = self._rows, self._codes
-        table, index, centre = self._octile
+        table, index, centre, _ = self._octile
         c0 = centre - index[t]  # table[index[i] + c0] = h(i)
         lim = table[index[s] + c0]  # the current minimum f
         g[s] = 0

@@ -44,11 +44,11 @@ def neighbour_codes(occupied: bytes, height: int, width: int) -> bytes:
     # read from a copy with column 0 cleared (and west-side ones with the last column cleared).
     f = int.from_bytes(occupied.translate(_FREE_FLAG), "little")
     not_first, not_last, everything = _row_masks(height, width)
-    east, west = f & not_first, f & not_last
-    acc = 0
-    for (dx, _), shift in zip(HEADINGS, _shifts(width), strict=True):
-        src = east if dx > 0 else west if dx < 0 else f
-        acc |= src >> shift if shift >= 0 else src << -shift
+    e, wst = f & not_first, f & not_last
+    # Right shifts for E, NE, N, NW (the bits above the cell's own byte), left for W, SW, S, SE.
+    r_e, r_ne, r_n, r_nw, l_w, l_sw, l_s, l_se = _shifts(width)
+    acc = (e >> r_e | e >> r_ne | f >> r_n | wst >> r_nw
+           | wst << l_w | wst << l_sw | f << l_s | e << l_se)
     return (acc & everything).to_bytes(n, "little")
 
 
@@ -58,7 +58,11 @@ _FREE_FLAG = bytes([1, 0]) + bytes(254)  # bytes.translate table: occupied byte 
 
 @lru_cache(maxsize=64)
 def _shifts(width: int) -> tuple[int, ...]:
-    return tuple(8 * (dx + dy * width) - neighbour_bit(dx, dy) for dx, dy in HEADINGS)
+    """8·offset − bit per heading: right-shift counts for the first four headings, left-shift
+    counts (negated) for the last four. NW's is negative on a 1-wide map, where a west
+    neighbour never exists (and its source is 0), so it is clamped to 0 there."""
+    counts = [8 * (dx + dy * width) - neighbour_bit(dx, dy) for dx, dy in HEADINGS]
+    return tuple([max(c, 0) for c in counts[:4]] + [-c for c in counts[4:]])
 
 
 @lru_cache(maxsize=64)
@@ -209,12 +213,14 @@ def _heading_rows(connectivity: int) -> tuple[tuple[int, ...], ...]:
 
 
 @lru_cache(maxsize=4)
-def octile_table(height: int, width: int, k: int, connectivity: int) -> tuple[list[int], list[int], int]:
+def octile_table(height: int, width: int, k: int,
+                 connectivity: int) -> tuple[list[int], list[int], int, list[Cell]]:
     """The heuristic as lookups, for maps small enough (a (2h+1)·(2w+1) list of ints).
 
-    Returns (table, index, centre): for cells i (y·width + x) and goal t, the octile (8) or
-    Manhattan (4) distance scaled by 2^k (axis 2^k, diagonal ⌊√2·2^k⌋) is
-    table[index[i] − index[t] + centre], and a step's table offset is dy·(2w+1) + dx.
+    Returns (table, index, centre, cells): for cells i (y·width + x) and goal t, the octile (8)
+    or Manhattan (4) distance scaled by 2^k (axis 2^k, diagonal ⌊√2·2^k⌋) is
+    table[index[i] − index[t] + centre], a step's table offset is dy·(2w+1) + dx, and
+    cells[i] = (x, y).
     """
     scale = 1 << k
     r = math.isqrt(2 << (2 * k)) - scale if connectivity == 8 else scale
@@ -223,4 +229,11 @@ def octile_table(height: int, width: int, k: int, connectivity: int) -> tuple[li
     table = np.where(ax > ay, ax * scale + ay * r, ay * scale + ax * r)  # fits: k ≤ 36 here
     wide = 2 * width + 1
     index = (np.arange(height)[:, None] * wide + np.arange(width)[None, :]).ravel()
-    return table.ravel().tolist(), index.tolist(), height * wide + width
+    cells = [(x, y) for y in range(height) for x in range(width)]
+    return table.ravel().tolist(), index.tolist(), height * wide + width, cells
+
+
+@lru_cache(maxsize=64)
+def heading_offsets(width: int) -> list[int]:
+    """Flat offset (cells indexed y·width + x) of a step along each heading."""
+    return [dx + dy * width for dx, dy in HEADINGS]
