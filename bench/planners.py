@@ -5,15 +5,18 @@
 
 Every peer searches the same graph: 8-connected, diagonal √2, no corner cutting (a diagonal
 step needs both orthogonal neighbours free), octile heuristic:
-- robot_stack `astar()`: one query from scratch (the timed call includes padding the map).
-- robot_stack `GridGraph`: neighbour lists built once per map (untimed, like the networkx
-  graph), then `GridGraph.astar` per query: same costs as `astar()`, canonical successor
-  pruning (see its module).
+- robot_stack `astar()`: the plain call. The timed call includes the per-map set-up (neighbour
+  codes) unless the same occupancy was queried recently (`astar()` caches the last few): so on
+  the 30×30 set, one query per map, every call pays it; on the large map only the first.
+- robot_stack `GridGraph`: the same search with its set-up done once per map (untimed, like
+  the networkx graph; its median is printed below the table).
 - networkx: `nx.astar_path` on a `Graph` built once per map (graph construction not timed),
   heuristic = octile distance; cost = `nx.path_weight`.
 - pathfinding: `AStarFinder(diagonal_movement=only_when_no_obstacle)` (octile by default) on a
   `Grid` built once per map (its per-query cleanup runs inside `find_path` and is timed).
-The three costs must agree on every query to 1e-6 cells, or the script exits 1 and says where.
+The costs must agree on every query to 1e-6 cells, or the script exits 1 and says where.
+Where each map has one query (the 30×30 set) a second comparison adds each peer's per-map
+set-up to its query time: one query on a map never seen before.
 Garbage collection is disabled inside each timed call (as `timeit` does) for all peers alike.
 Targets (issue 2): ≥5x faster than networkx at identical costs; sub-millisecond on 30x30.
 """
@@ -147,10 +150,12 @@ def bench_set(name: str, queries: list[tuple[GridMap, Cell, Cell]], use_pf: bool
                 builds["pathfinding"].add(dt)
                 calls["pathfinding"] = lambda a, b, pg=pg: pf_query(pg, a, b)
             last_map = grid
-        # Rotate who goes first: the first call after building big structures runs on cold
-        # caches, and that penalty should fall on every implementation alike.
-        names = list(calls)
-        names = names[i % len(names):] + names[:i % len(names)]
+        # Cycle through every order of the peers: a call runs on caches left cold by whatever
+        # ran before it (another peer's code, or building a map's structures), and what
+        # precedes whom, not only who goes first, should be the same for every implementation.
+        # (A plain rotation let GridGraph follow astar(), the same search, 3 times in 4.)
+        orders = list(itertools.permutations(calls))
+        names = orders[i % len(orders)]
         costs: dict[str, float] = {}
         for peer in names:
             fn = calls[peer]
@@ -164,6 +169,12 @@ def bench_set(name: str, queries: list[tuple[GridMap, Cell, Cell]], use_pf: bool
                 mismatches.append(f"{name} query {i} {s}->{t}: {peer} cost {c} != astar() {ref}")
     row: dict[str, object] = {"set": name, "queries": len(queries), "mismatches": mismatches,
                               "build_median_us": {p: b.median() for p, b in builds.items() if b.us}}
+    if len(builds["networkx"].us) == len(queries):  # one query per map: set-up + query per map
+        fresh = {"astar()": times["astar()"].us}  # astar() pays its own set-up inside the call
+        for peer in PEERS[1:]:
+            if builds[peer].us:
+                fresh[peer] = [b + q for b, q in zip(builds[peer].us, times[peer].us, strict=True)]
+        row["fresh_map_median_us"] = {p: float(np.median(v)) for p, v in fresh.items()}
     for peer in PEERS:
         if times[peer].us:
             row[f"{peer}_median_us"] = times[peer].median()
@@ -239,6 +250,13 @@ def main() -> int:
             built: dict[str, float] = r["build_median_us"]  # type: ignore[assignment]
             print(f"per-map set-up, untimed above ({r['set']}, median µs): "
                   + ", ".join(f"{p} {v:.0f}" for p, v in built.items()))
+        for r in rows:
+            if "fresh_map_median_us" in r:
+                fresh: dict[str, float] = r["fresh_map_median_us"]  # type: ignore[assignment]
+                ours = fresh["astar()"]
+                print(f"one query on a new map, set-up included ({r['set']}, median µs): "
+                      + ", ".join(f"{p} {v:.0f}" + ("" if p == "astar()" else f" ({v / ours:.1f}x astar())")
+                                  for p, v in fresh.items()))
         print("costs: " + ("all peers agree on every query" if not failed else f"{len(failed)} MISMATCHES"))
     if failed:
         for m in failed[:20]:

@@ -1,12 +1,13 @@
-"""The A* search loop over a map's neighbour codes, and `GridGraph`: one map, many queries.
+"""The A* search over a map's neighbour codes (`MapSearch`), and `GridGraph`: one map, many queries.
 
-A map is reduced to one byte per (padded) cell: which of its 8 neighbours are free
-(`layout.neighbour_codes`). Everything else a cell's expansion needs, the legal steps under the
-no-corner-cutting rule *and* the canonical-successor pruning, is a function of that byte and
-of the heading the cell was entered along, so it is precomputed once per map width in a
-9 × 256 table of step tuples (`_successor_rows`). The search loop then does one table lookup
-per expanded cell and touches no per-cell Python objects besides its own work arrays, which
-keeps it fast even when the map's data are cold in the CPU caches.
+A map is reduced to one byte per cell: which of its 8 neighbours are free
+(`layout.neighbour_codes`, a few big-int or numpy operations). Everything else a cell's
+expansion needs, the legal steps under the no-corner-cutting rule *and* the canonical-successor
+pruning, is a function of that byte and of the heading the cell was entered along, so it is
+precomputed once per map width in a 9 × 256 table of step tuples (`layout.successor_rows`).
+The loop does one table lookup per expanded cell; on maps up to about 180×180 the heuristic is
+one more lookup (`layout.octile_table`, shared by all maps of a size). The arrival heading is
+also the parent link, so the work arrays are g, the heading and a closed flag per cell.
 
 Canonical successors (Sturtevant & Rabin 2016, the ordering behind jump point search), for the
 8-connected grid without corner cutting (a diagonal step needs both orthogonal neighbours free):
@@ -24,12 +25,13 @@ and D = ⌊√2·S⌋. Two such sums order exactly as the real costs a + b√2 w
 N the most steps either has (|p + q√2| ≥ 1/(|p| + √2|q|) for integers p, q not both 0), so k
 is picked from the map size; equal real costs give equal integers, so f ties are exact. The
 octile heuristic is the integer cost of the obstacle-free octile path, hence still consistent.
-An open-list entry is one int, f << bits | cell, so the heap compares ints, not tuples.
+The reported cost is recomputed from the step counts as a float, a + b·√2.
 
-Ties are broken deterministically (same inputs, same path): cells whose f equals the current
-minimum f go on a LIFO stack that is drained before the heap is touched (depth first towards
-the goal, successors in the table's order); heap ties fall to the lower flat index. The equal-f
-stack also saves most heap operations on open maps.
+The open list is one LIFO list of cells per f value plus a heap of the distinct f values
+(a few thousand distinct values against tens of thousands of entries on 512×512): pushing is
+a list append, and the heap is touched once per f level. Ties are broken deterministically
+(same inputs, same path): among equal f, last in first out, i.e. depth first towards the goal,
+successors in the table's order (compass order from east, counter-clockwise, pruned).
 """
 
 from __future__ import annotations

@@ -1,8 +1,13 @@
-"""A flat, padded view of a grid that the search loops index with plain ints.
+"""Flat grid layouts that the search loops index with plain ints, and A*'s step tables.
 
-The occupancy is padded with one ring of blocked cells, so a neighbour of any in-map cell is a
-valid index and the inner loops need no bounds checks. Cell (x, y) has flat index
-`(y + 1) * stride + (x + 1)` with `stride = width + 2`.
+`PaddedGrid` (Dijkstra, Theta*, the lattice and geodesic planners): the occupancy padded with
+one ring of blocked cells, so a neighbour of any in-map cell is a valid index and the inner
+loops need no bounds checks. Cell (x, y) has flat index `(y + 1) * stride + (x + 1)` with
+`stride = width + 2`.
+
+`neighbour_codes` and the tables below (`grid_graph.MapSearch`): unpadded, cell (x, y) at
+y·width + x, with one byte per cell saying which neighbours are free; the tables are shared by
+all maps of a width or size and cached.
 """
 
 from __future__ import annotations
