@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from robot_stack.errors import UserInputError
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners import GridGraph, astar, dijkstra, geodesic_distance
-from robot_stack.navigation.planners.grid_graph import _FAR
+from robot_stack.navigation.planners.grid_graph import _FAR, _POOL
 
 from .strategies import grid_with_endpoints
 
@@ -172,7 +172,7 @@ def test_geodesic_field_equals_dijkstra_from_every_cell() -> None:
 
 def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
     rng = np.random.default_rng(4)
-    grid = GridMap(rng.random((130, 130)) < 0.2)  # 132² padded cells: above the reuse threshold
+    grid = GridMap(rng.random((130, 130)) < 0.2)  # above the size where neighbour codes use numpy
     graph = GridGraph(grid, 8)
     free = np.argwhere(~grid.occupied)
     for _ in range(8):
@@ -184,24 +184,22 @@ def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
         if ref.found:
             assert got.cost == pytest.approx(ref.cost, abs=1e-9)
             assert assert_valid_path(grid, got.path, start, goal, 8) == pytest.approx(got.cost, abs=1e-9)
-    buffers = graph._search._buffers
-    assert buffers is not None
-    g, _arrive = buffers  # arrival headings are written before they are read
+    g, _arrive, closed = _POOL[130 * 130]  # arrival headings are written before they are read
     assert set(g) == {_FAR}
+    assert set(closed) == {0}
 
 
 @pytest.mark.parametrize("conn", [4, 8])
-def test_both_search_loops_and_work_array_reuse_match_dijkstra(monkeypatch: pytest.MonkeyPatch,
-                                                               conn: int) -> None:
+def test_both_search_loops_match_dijkstra_on_shared_work_arrays(monkeypatch: pytest.MonkeyPatch,
+                                                                conn: int) -> None:
     from robot_stack.navigation.planners import grid_graph
 
     rng = np.random.default_rng(11)
-    for table_entries, reuse_cells in ((0, 1 << 30), (0, 0), (1 << 30, 0)):
-        # table 0: the arithmetic-heuristic loop of large maps; reuse 0: shared, reset work arrays
+    for table_entries in (0, 1 << 30):  # 0: the arithmetic-heuristic loop of large maps
         monkeypatch.setattr(grid_graph, "_TABLE_ENTRIES", table_entries)
-        monkeypatch.setattr(grid_graph, "_REUSE_CELLS", reuse_cells)
         for _ in range(6):
-            occ = rng.random((int(rng.integers(5, 25)), int(rng.integers(5, 25)))) < 0.3
+            # few sizes, so that maps share pooled work arrays that must come back clean
+            occ = rng.random((int(rng.integers(5, 8)), 9)) < 0.3
             grid = GridMap(occ)
             graph = GridGraph(grid, conn)
             free = np.argwhere(~occ)
@@ -214,7 +212,6 @@ def test_both_search_loops_and_work_array_reuse_match_dijkstra(monkeypatch: pyte
                     assert got.cost == pytest.approx(ref.cost, abs=1e-9)
                     walked = assert_valid_path(grid, got.path, start, goal, conn)
                     assert walked == pytest.approx(got.cost, abs=1e-9)
-            if reuse_cells == 0:
-                buffers = graph._search._buffers
-                assert buffers is not None
-                assert set(buffers[0]) == {_FAR}
+            g, _arrive, closed = _POOL[occ.size]
+            assert set(g) == {_FAR}
+            assert set(closed) == {0}

@@ -37,10 +37,7 @@ successors in the table's order (compass order from east, counter-clockwise, pru
 from __future__ import annotations
 
 import math
-import threading
 from heapq import heappop, heappush
-
-import numpy as np
 
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners.layout import (
@@ -52,9 +49,12 @@ from robot_stack.navigation.planners.layout import (
 )
 from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_connectivity, check_endpoint
 
-_Found = tuple[int, list[int], dict[int, list[int]]]  # expanded (< 0: not found), open cells
+_Found = tuple[list[int], list[int], dict[int, list[int]]]  # expanded cells, open cells
+_Work = tuple[list[int], bytearray, bytearray]  # g, arrival heading, closed flag per cell
 _FAR = 1 << 256            # g of an unreached cell: above any integer path cost
-_REUSE_CELLS = 1 << 14     # from this many cells on, queries reuse their work arrays
+_POOL: dict[int, _Work] = {}  # clean work arrays by map size (cells), free for the taking
+_POOL_SIZES = 4
+_POOL_MAX_CELLS = 1 << 22  # larger maps' work arrays are not kept (~40 MB)
 _TABLE_ENTRIES = 1 << 17   # up to this octile-table size (about 180×180 maps), look h up
 
 
@@ -81,43 +81,38 @@ class MapSearch:
             self._octile = octile_table(height, width, k, connectivity)
         self._rows = successor_rows(width, connectivity, k, 2 * width + 1 if self._table else 0)
         self._back = heading_offsets(width)
-        self._buffers: tuple[list[int], bytearray] | None = None
-        self._lock = threading.Lock()
 
     def search(self, start: Cell, goal: Cell) -> PlanResult:
         """A* from `start` to `goal`, both in-map free cells (the caller checks). Blocking, pure CPU."""
         w, n = self.width, self.size
         s, t = start[1] * w + start[0], goal[1] * w + goal[0]
         run = self._run_table if self._table else self._run
-        if n < _REUSE_CELLS or not self._lock.acquire(blocking=False):
-            g, arrive = [_FAR] * n, bytearray(n)
-            return self._result(s, t, g, arrive, run(s, t, g, arrive, bytearray(n))[0])
-        try:
-            if self._buffers is None:
-                self._buffers = ([_FAR] * n, bytearray(n))
-            # g must be clean (reset after each query); arrival is written before it is read.
-            g, arrive = self._buffers
-            closed = bytearray(n)
-            try:
-                found, stack, buckets = run(s, t, g, arrive, closed)
-                result = self._result(s, t, g, arrive, found)
-            except BaseException:
-                self._buffers = None  # interrupted: which cells it touched is unknown, drop them
-                raise
-            # Every cell with a g was closed or is still open: reset exactly those.
-            for i in np.flatnonzero(np.frombuffer(closed, dtype=np.uint8)).tolist():
+        # Work arrays come clean from a pool shared by all maps of this size (taking them out
+        # makes them this thread's); allocating them afresh is what dominates short queries
+        # (a list of n pointers, right after other code has churned the allocator and caches).
+        work = _POOL.pop(n, None)
+        if work is None:
+            work = ([_FAR] * n, bytearray(n), bytearray(n))
+        g, arrive, closed = work
+        # On an exception the arrays are dropped: which cells the search touched is unknown.
+        order, stack, buckets = run(s, t, g, arrive, closed)
+        result = self._result(s, t, g, arrive, order)
+        for i in order:  # every cell with a g was expanded or is still open: reset exactly those
+            g[i] = _FAR
+            closed[i] = 0
+        for level in (stack, *buckets.values()):
+            for i in level:
                 g[i] = _FAR
-            for level in (stack, *buckets.values()):
-                for i in level:
-                    g[i] = _FAR
-            return result
-        finally:
-            self._lock.release()
+        if n <= _POOL_MAX_CELLS:
+            if n not in _POOL and len(_POOL) >= _POOL_SIZES:
+                _POOL.pop(next(iter(_POOL), n), None)  # the size pooled longest ago
+            _POOL[n] = work
+        return result
 
-    def _result(self, s: int, t: int, g: list[int], arrive: bytearray, found: int) -> PlanResult:
-        """found: the number of cells expanded, negative when the goal was not reached."""
-        if found < 0:
-            return PlanResult(found=False, expanded=-found)
+    def _result(self, s: int, t: int, g: list[int], arrive: bytearray, order: list[int]) -> PlanResult:
+        """order: the cells expanded; the goal t is the last one when it was reached."""
+        if not order or order[-1] != t:
+            return PlanResult(found=False, expanded=len(order))
         w, back, path, i = self.width, self._back, [], t
         if self._table:
             cells = self._octile[3]
@@ -134,12 +129,13 @@ class MapSearch:
         # g[t] = a·S + b·D = L·S + b·(D − S) for L = a + b steps: recover b, the diagonals.
         steps, scale = len(path) - 1, self._scale
         diagonals = (g[t] - steps * scale) // (self._diag - scale)
-        return PlanResult(found=True, path=path, cost=(steps - diagonals) + diagonals * SQRT2, expanded=found)
+        return PlanResult(found=True, path=path, cost=(steps - diagonals) + diagonals * SQRT2,
+                          expanded=len(order))
 
     # The two loops below differ only in how f's heuristic term is found: looked up in the
     # octile table (small maps), or computed from |dx|, |dy| (large maps, where the table would
-    # be too big). Both return the number of cells expanded (negated if the goal was not
-    # reached) and the open list (the cells still in it, for the reset of reused work arrays).
+    # be too big). Both return the cells expanded in order (the goal last if it was reached)
+    # and the open list (the cells still in it): the caller resets exactly those cells.
 
     def _run_table(self, s: int, t: int, g: list[int], arrive: bytearray, closed: bytearray) -> _Found:
         rows, codes = self._rows, self._codes
@@ -154,7 +150,8 @@ class MapSearch:
         push, pop = stack.append, stack.pop
         buckets: dict[int, list[int]] = {}
         levels: list[int] = []
-        expanded = 0
+        order: list[int] = []
+        expand = order.append
         while True:
             if stack:
                 i = pop()
@@ -164,13 +161,13 @@ class MapSearch:
                 push, pop = stack.append, stack.pop
                 i = pop()
             else:
-                return -expanded, stack, buckets
+                return order, stack, buckets
             if closed[i]:
                 continue  # a stale entry: i was reached more cheaply since it was pushed
             closed[i] = 1
-            expanded += 1
+            expand(i)
             if i == t:
-                return expanded, stack, buckets
+                return order, stack, buckets
             gi = g[i]
             base = index[i] + c0
             for off, cost, dh, k in rows[arrive[i] << 8 | codes[i]]:
@@ -203,7 +200,8 @@ class MapSearch:
         push, pop = stack.append, stack.pop
         buckets: dict[int, list[int]] = {}
         levels: list[int] = []
-        expanded = 0
+        order: list[int] = []
+        expand = order.append
         while True:
             if stack:
                 i = pop()
@@ -213,13 +211,13 @@ class MapSearch:
                 push, pop = stack.append, stack.pop
                 i = pop()
             else:
-                return -expanded, stack, buckets
+                return order, stack, buckets
             if closed[i]:
                 continue
             closed[i] = 1
-            expanded += 1
+            expand(i)
             if i == t:
-                return expanded, stack, buckets
+                return order, stack, buckets
             gi = g[i]
             yi, xi = divmod(i, w)
             xi -= gx
