@@ -51,6 +51,7 @@ from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_conn
 
 _Found = tuple[list[int], list[int], dict[int, list[int]]]  # expanded cells, open cells
 _Work = tuple[list[int], bytearray, bytearray]  # g, arrival heading, closed flag per cell
+INF = float("inf")
 _FAR = 1 << 256            # g of an unreached cell: above any integer path cost
 _POOL: dict[int, _Work] = {}  # clean work arrays by map size (cells), free for the taking
 _POOL_SIZES = 4
@@ -112,25 +113,19 @@ class MapSearch:
     def _result(self, s: int, t: int, g: list[int], arrive: bytearray, order: list[int]) -> PlanResult:
         """order: the cells expanded; the goal t is the last one when it was reached."""
         if not order or order[-1] != t:
-            return PlanResult(found=False, expanded=len(order))
+            return PlanResult(False, [], INF, len(order))
         w, back, path, i = self.width, self._back, [], t
-        if self._table:
-            cells = self._octile[3]
-            while i != s:
-                path.append(cells[i])
-                i -= back[arrive[i]]  # the arrival heading is the parent link
-        else:
-            while i != s:
-                y, x = divmod(i, w)
-                path.append((x, y))
-                i -= back[arrive[i]]
+        while i != s:
+            path.append((i % w, i // w))
+            i -= back[arrive[i]]  # the arrival heading is the parent link
         path.append((s % w, s // w))
         path.reverse()
         # g[t] = a·S + b·D = L·S + b·(D − S) for L = a + b steps: recover b, the diagonals.
         steps, scale = len(path) - 1, self._scale
         diagonals = (g[t] - steps * scale) // (self._diag - scale)
-        return PlanResult(found=True, path=path, cost=(steps - diagonals) + diagonals * SQRT2,
-                          expanded=len(order))
+        # Positional: a keyword call into the dataclass __init__ costs ~4 µs more when the CPU
+        # caches are cold (as after another planner ran), a tenth of a 30×30 query.
+        return PlanResult(True, path, (steps - diagonals) + diagonals * SQRT2, len(order))
 
     # The two loops below differ only in how f's heuristic term is found: looked up in the
     # octile table (small maps), or computed from |dx|, |dy| (large maps, where the table would
@@ -139,7 +134,7 @@ class MapSearch:
 
     def _run_table(self, s: int, t: int, g: list[int], arrive: bytearray, closed: bytearray) -> _Found:
         rows, codes = self._rows, self._codes
-        table, index, centre, _ = self._octile
+        table, index, centre = self._octile
         c0 = centre - index[t]  # table[index[i] + c0] = h(i)
         lim = table[index[s] + c0]  # the current minimum f
         g[s] = 0

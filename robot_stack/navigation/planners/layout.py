@@ -218,14 +218,12 @@ def _heading_rows(connectivity: int) -> tuple[tuple[int, ...], ...]:
 
 
 @lru_cache(maxsize=4)
-def octile_table(height: int, width: int, k: int,
-                 connectivity: int) -> tuple[list[int], list[int], int, list[Cell]]:
+def octile_table(height: int, width: int, k: int, connectivity: int) -> tuple[list[int], list[int], int]:
     """The heuristic as lookups, for maps small enough (a (2h+1)·(2w+1) list of ints).
 
-    Returns (table, index, centre, cells): for cells i (y·width + x) and goal t, the octile (8)
-    or Manhattan (4) distance scaled by 2^k (axis 2^k, diagonal ⌊√2·2^k⌋) is
-    table[index[i] − index[t] + centre], a step's table offset is dy·(2w+1) + dx, and
-    cells[i] = (x, y).
+    Returns (table, index, centre): for cells i (y·width + x) and goal t, the octile (8) or
+    Manhattan (4) distance scaled by 2^k (axis 2^k, diagonal ⌊√2·2^k⌋) is
+    table[index[i] − index[t] + centre], and a step's table offset is dy·(2w+1) + dx.
     """
     scale = 1 << k
     r = math.isqrt(2 << (2 * k)) - scale if connectivity == 8 else scale
@@ -234,8 +232,7 @@ def octile_table(height: int, width: int, k: int,
     table = np.where(ax > ay, ax * scale + ay * r, ay * scale + ax * r)  # fits: k ≤ 36 here
     wide = 2 * width + 1
     index = (np.arange(height)[:, None] * wide + np.arange(width)[None, :]).ravel()
-    cells = [(x, y) for y in range(height) for x in range(width)]
-    return table.ravel().tolist(), index.tolist(), height * wide + width, cells
+    return table.ravel().tolist(), index.tolist(), height * wide + width
 
 
 @lru_cache(maxsize=64)
