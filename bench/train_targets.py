@@ -11,6 +11,8 @@ episodes passes (so the held-out pairs/maps never influence training or stopping
 figures come from the exported ONNX file through onnxruntime (`training.evaluate`).
 
     .venv/bin/python bench/train_targets.py [--budget-s 300] [--only env1,maps,moving] [--out runs/targets]
+
+`--only env1-local` runs the ablation without geodesic hints (what the network learns alone).
 """
 
 from __future__ import annotations
@@ -37,8 +39,11 @@ SCENARIOS = {
     "env1": EnvConfig(map="paper-env1", reward="eq7"),
     "maps": EnvConfig(map="random:20x20:50", mode="maps", reward="eq7"),
     "moving": EnvConfig(map="paper-env2", moving=10, action_set="grid5", observation=MOVING, reward="eq7"),
+    # Ablation (not a target): no geodesic hints, so the network must learn the map itself.
+    "env1-local": EnvConfig(map="paper-env1", reward="eq7",
+                            observation=ObservationSpec(features=("occupancy", "goal", "heading"))),
 }
-STOP_AT = {"env1": 0.995, "maps": 0.98, "moving": 0.97}
+STOP_AT = {"env1": 0.995, "maps": 0.98, "moving": 0.97, "env1-local": 0.99}
 
 
 def _train_split_success(agent: Any, env_cfg: EnvConfig, episodes: int = 200) -> float:

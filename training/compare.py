@@ -81,6 +81,7 @@ def run_compare(cfg: CompareConfig, out: Path, log: Any = sys.stderr) -> dict[st
             rewards: dict[str, list[float]] = {m: [] for m in cfg.methods}
             overlay: dict[str, list[tuple[int, int]]] = {}
             grid0 = None
+            overlay_ep: int | None = None
             for seed in range(cfg.seeds):
                 for method in cfg.methods:
                     print(f"compare: {tag} seed {seed} {method}", file=log, flush=True)
@@ -89,8 +90,12 @@ def run_compare(cfg: CompareConfig, out: Path, log: Any = sys.stderr) -> dict[st
                     per_method[method].append(summary)
                     rewards[method].extend(ep.rewards.tolist())
                     if seed == 0:
-                        overlay[method] = ep.paths[0]
-                        grid0 = ep.grids[0]
+                        # Every method sees the same episodes for a seed: draw the longest one.
+                        if overlay_ep is None:
+                            overlay_ep = int(np.argmax(np.where(np.isfinite(ep.shortest_cells),
+                                                                ep.shortest_cells, -1.0)))
+                        overlay[method] = ep.paths[overlay_ep]
+                        grid0 = ep.grids[overlay_ep]
             methods = {m: aggregate(v) for m, v in per_method.items()}
             for m in cfg.methods:
                 pooled[m].append([r["success_rate"] for r in per_method[m]])
@@ -107,7 +112,8 @@ def run_compare(cfg: CompareConfig, out: Path, log: Any = sys.stderr) -> dict[st
             figures["radar (Fig. 12)"] = str(rad.relative_to(out))
             if grid0 is not None:
                 ov = fig_dir / f"paths-{tag}.png"
-                path_overlay(grid0.occupied, overlay, ov, f"paths, {spec}, {moving} movers (episode 0)")
+                path_overlay(grid0.occupied, overlay, ov,
+                             f"paths, {spec}, {moving} movers (held-out episode {overlay_ep})")
                 figures["path overlay (Figs. 8-9)"] = str(ov.relative_to(out))
             scenarios.append({"env": spec, "moving": moving, "action_set": env_cfg.action_set,
                               "methods": methods, "per_seed": per_method, "figures": figures,
