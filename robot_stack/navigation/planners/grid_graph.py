@@ -133,10 +133,13 @@ class MapSearch:
     # and the open list (the cells still in it): the caller resets exactly those cells.
 
     def _run_table(self, s: int, t: int, g: list[int], arrive: bytearray, closed: bytearray) -> _Found:
-        rows, codes = self._rows, self._codes
-        table, index, centre = self._octile
-        c0 = centre - index[t]  # table[index[i] + c0] = h(i)
-        lim = table[index[s] + c0]  # the current minimum f
+        rows, codes, w = self._rows, self._codes, self.width
+        table, centre = self._octile
+        # Cell i's table position is i + (i // w)·(w + 1) (rows of 2w + 1): arithmetic, not a
+        # lookup, which is slower warm but touches less memory when the caches are cold.
+        w1 = w + 1
+        c0 = centre - (t + t // w * w1)  # table[i + i // w * w1 + c0] = h(i)
+        lim = table[s + s // w * w1 + c0]  # the current minimum f
         g[s] = 0
         arrive[s] = START
         # The open list: one LIFO list of cells per f value, and a heap of those f values.
@@ -164,7 +167,7 @@ class MapSearch:
             if i == t:
                 return order, stack, buckets
             gi = g[i]
-            base = index[i] + c0
+            base = i + i // w * w1 + c0
             for off, cost, dh, k in rows[arrive[i] << 8 | codes[i]]:
                 j = i + off
                 ng = gi + cost

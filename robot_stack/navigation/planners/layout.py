@@ -218,21 +218,19 @@ def _heading_rows(connectivity: int) -> tuple[tuple[int, ...], ...]:
 
 
 @lru_cache(maxsize=4)
-def octile_table(height: int, width: int, k: int, connectivity: int) -> tuple[list[int], list[int], int]:
+def octile_table(height: int, width: int, k: int, connectivity: int) -> tuple[list[int], int]:
     """The heuristic as lookups, for maps small enough (a (2h+1)·(2w+1) list of ints).
 
-    Returns (table, index, centre): for cells i (y·width + x) and goal t, the octile (8) or
-    Manhattan (4) distance scaled by 2^k (axis 2^k, diagonal ⌊√2·2^k⌋) is
-    table[index[i] − index[t] + centre], and a step's table offset is dy·(2w+1) + dx.
+    Returns (table, centre): with p(x, y) = y·(2w+1) + x, the octile (8) or Manhattan (4)
+    distance from cell c to goal t, scaled by 2^k (axis 2^k, diagonal ⌊√2·2^k⌋), is
+    table[p(c) − p(t) + centre]; a step's table offset is p(dx, dy) = dy·(2w+1) + dx.
     """
     scale = 1 << k
     r = math.isqrt(2 << (2 * k)) - scale if connectivity == 8 else scale
     ay = np.abs(np.arange(-height, height + 1, dtype=np.int64))[:, None]
     ax = np.abs(np.arange(-width, width + 1, dtype=np.int64))[None, :]
     table = np.where(ax > ay, ax * scale + ay * r, ay * scale + ax * r)  # fits: k ≤ 36 here
-    wide = 2 * width + 1
-    index = (np.arange(height)[:, None] * wide + np.arange(width)[None, :]).ravel()
-    return table.ravel().tolist(), index.tolist(), height * wide + width
+    return table.ravel().tolist(), height * (2 * width + 1) + width
 
 
 @lru_cache(maxsize=64)
