@@ -184,9 +184,9 @@ def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
         if ref.found:
             assert got.cost == pytest.approx(ref.cost, abs=1e-9)
             assert assert_valid_path(grid, got.path, start, goal, 8) == pytest.approx(got.cost, abs=1e-9)
-    g, _arrive, closed = _POOL[130 * 130]  # arrival headings are written before they are read
+    g, arrive = _POOL[130 * 130]  # arrival headings are written before they are read
     assert set(g) == {_FAR}
-    assert set(closed) == {0}
+    assert not any(a & 16 for a in arrive)  # no closed flags left
 
 
 @pytest.mark.parametrize("conn", [4, 8])
@@ -212,6 +212,6 @@ def test_both_search_loops_match_dijkstra_on_shared_work_arrays(monkeypatch: pyt
                     assert got.cost == pytest.approx(ref.cost, abs=1e-9)
                     walked = assert_valid_path(grid, got.path, start, goal, conn)
                     assert walked == pytest.approx(got.cost, abs=1e-9)
-            g, _arrive, closed = _POOL[occ.size]
+            g, arrive = _POOL[occ.size]
             assert set(g) == {_FAR}
-            assert set(closed) == {0}
+            assert not any(a & 16 for a in arrive)  # no closed flags left

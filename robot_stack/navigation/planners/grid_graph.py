@@ -7,7 +7,8 @@ pruning, is a function of that byte and of the heading the cell was entered alon
 precomputed once per map width in a 9 × 256 table of step tuples (`layout.successor_rows`).
 The loop does one table lookup per expanded cell; on maps up to about 180×180 the heuristic is
 one more lookup (`layout.octile_table`, shared by all maps of a size). The arrival heading is
-also the parent link, so the work arrays are g, the heading and a closed flag per cell.
+also the parent link, so the work arrays are g and one byte per cell: that heading, plus a
+closed flag (bit 4).
 
 Canonical successors (Sturtevant & Rabin 2016, the ordering behind jump point search), for the
 8-connected grid without corner cutting (a diagonal step needs both orthogonal neighbours free):
@@ -50,7 +51,8 @@ from robot_stack.navigation.planners.layout import (
 from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_connectivity, check_endpoint
 
 _Found = tuple[list[int], list[int], dict[int, list[int]]]  # expanded cells, open cells
-_Work = tuple[list[int], bytearray, bytearray]  # g, arrival heading, closed flag per cell
+_Work = tuple[list[int], bytearray]  # g, and arrival heading | _CLOSED per cell
+_CLOSED = 16
 INF = float("inf")
 _FAR = 1 << 256            # g of an unreached cell: above any integer path cost
 _POOL: dict[int, _Work] = {}  # clean work arrays by map size (cells), free for the taking
@@ -93,14 +95,14 @@ class MapSearch:
         # (a list of n pointers, right after other code has churned the allocator and caches).
         work = _POOL.pop(n, None)
         if work is None:
-            work = ([_FAR] * n, bytearray(n), bytearray(n))
-        g, arrive, closed = work
+            work = ([_FAR] * n, bytearray(n))
+        g, arrive = work
         # On an exception the arrays are dropped: which cells the search touched is unknown.
-        order, stack, buckets = run(s, t, g, arrive, closed)
+        order, stack, buckets = run(s, t, g, arrive)
         result = self._result(s, t, g, arrive, order)
         for i in order:  # every cell with a g was expanded or is still open: reset exactly those
             g[i] = _FAR
-            closed[i] = 0
+            arrive[i] = 0
         for level in (stack, *buckets.values()):
             for i in level:
                 g[i] = _FAR
@@ -117,7 +119,7 @@ class MapSearch:
         w, back, path, i = self.width, self._back, [], t
         while i != s:
             path.append((i % w, i // w))
-            i -= back[arrive[i]]  # the arrival heading is the parent link
+            i -= back[arrive[i] & 15]  # the arrival heading is the parent link
         path.append((s % w, s // w))
         path.reverse()
         # g[t] = a·S + b·D = L·S + b·(D − S) for L = a + b steps: recover b, the diagonals.
@@ -132,7 +134,7 @@ class MapSearch:
     # be too big). Both return the cells expanded in order (the goal last if it was reached)
     # and the open list (the cells still in it): the caller resets exactly those cells.
 
-    def _run_table(self, s: int, t: int, g: list[int], arrive: bytearray, closed: bytearray) -> _Found:
+    def _run_table(self, s: int, t: int, g: list[int], arrive: bytearray) -> _Found:
         rows, codes, w = self._rows, self._codes, self.width
         table, centre = self._octile
         # Cell i's table position is i + (i // w)·(w + 1) (rows of 2w + 1): arithmetic, not a
@@ -160,18 +162,19 @@ class MapSearch:
                 i = pop()
             else:
                 return order, stack, buckets
-            if closed[i]:
+            a = arrive[i]
+            if a & _CLOSED:
                 continue  # a stale entry: i was reached more cheaply since it was pushed
-            closed[i] = 1
+            arrive[i] = a | _CLOSED
             expand(i)
             if i == t:
                 return order, stack, buckets
             gi = g[i]
             base = i + i // w * w1 + c0
-            for off, cost, dh, k in rows[arrive[i] << 8 | codes[i]]:
+            for off, cost, dh, k in rows[a << 8 | codes[i]]:
                 j = i + off
                 ng = gi + cost
-                # No closed check needed: a closed cell already holds its optimal g.
+                # No closed check needed: a closed cell already holds its optimal g (and heading).
                 if ng < g[j]:
                     g[j] = ng
                     arrive[j] = k  # also the parent link: j came from j - offset(k)
@@ -186,7 +189,7 @@ class MapSearch:
                         else:
                             level.append(j)
 
-    def _run(self, s: int, t: int, g: list[int], arrive: bytearray, closed: bytearray) -> _Found:
+    def _run(self, s: int, t: int, g: list[int], arrive: bytearray) -> _Found:
         rows, codes, w = self._rows, self._codes, self.width
         S, R = self._scale, self._diag - self._scale
         gy, gx = divmod(t, w)
@@ -210,9 +213,10 @@ class MapSearch:
                 i = pop()
             else:
                 return order, stack, buckets
-            if closed[i]:
+            a = arrive[i]
+            if a & _CLOSED:
                 continue
-            closed[i] = 1
+            arrive[i] = a | _CLOSED
             expand(i)
             if i == t:
                 return order, stack, buckets
@@ -220,7 +224,7 @@ class MapSearch:
             yi, xi = divmod(i, w)
             xi -= gx
             yi -= gy
-            for off, cost, dx, dy, k in rows[arrive[i] << 8 | codes[i]]:
+            for off, cost, dx, dy, k in rows[a << 8 | codes[i]]:
                 j = i + off
                 ng = gi + cost
                 if ng < g[j]:
