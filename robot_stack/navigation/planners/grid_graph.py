@@ -38,11 +38,13 @@ successors in the table's order (compass order from east, counter-clockwise, pru
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from heapq import heappop, heappush
 
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners.layout import (
     START,
+    Step,
     heading_offsets,
     neighbour_codes,
     octile_table,
@@ -64,26 +66,20 @@ _TABLE_ENTRIES = 1 << 17   # up to this octile-table size (about 180×180 maps),
 class MapSearch:
     """Integer-cost A* over one occupancy array (see module docstring).
 
-    Built in O(cells) work in C (about 10 µs on 30×30, 1–2 ms on 512×512); the map must not
-    change afterwards. Large maps keep their work arrays between queries (reset after each,
-    even on an exception); a query that finds them in use by another thread allocates its own.
+    Built in O(cells) work in C (about 5–10 µs on 30×30, 1–2 ms on 512×512); the map must not
+    change afterwards. Queries take their work arrays from a pool shared by all maps of one
+    size and reset them after use, so concurrent queries (threads) each get their own.
     """
 
     def __init__(self, occupied: bytes, height: int, width: int, connectivity: int) -> None:
         """occupied: the (height, width) bool occupancy as row-major bytes (`ndarray.tobytes()`)."""
         # Cells are indexed y·width + x: the neighbour codes say which steps stay on the map.
         self.width, self.height, self.occupied = width, height, occupied
-        self.size = n = width * height
+        self.size = width * height
         self._codes = neighbour_codes(occupied, height, width)
-        # Exactness needs S > 2.5·N² with N ≥ the steps of any path or heuristic (module docstring).
-        k = 2 * (n + width + height).bit_length() + 2
-        self._scale = 1 << k
-        self._diag = math.isqrt(2 << (2 * k))  # ⌊√2·2^k⌋
         self._table = (2 * height + 1) * (2 * width + 1) <= _TABLE_ENTRIES
-        if self._table:
-            self._octile = octile_table(height, width, k, connectivity)
-        self._rows = successor_rows(width, connectivity, k, 2 * width + 1 if self._table else 0)
-        self._back = heading_offsets(width)
+        self._scale, self._diag, self._rows, self._back, self._octile = _shape_tables(
+            height, width, connectivity, self._table)
 
     def search(self, start: Cell, goal: Cell) -> PlanResult:
         """A* from `start` to `goal`, both in-map free cells (the caller checks). Blocking, pure CPU."""
@@ -276,3 +272,16 @@ class GridGraph:
             check_endpoint(self.grid, start, "start")  # raises with the message
             check_endpoint(self.grid, goal, "goal")
         return ms.search(start, goal)
+
+
+@lru_cache(maxsize=16)
+def _shape_tables(height: int, width: int, connectivity: int, table: bool) -> tuple[
+        int, int, list[tuple[Step, ...]], list[int], tuple[list[int], int]]:
+    """What `MapSearch` needs besides the neighbour codes, shared by all maps of one shape:
+    the cost scale S = 2^k, D = ⌊√2·S⌋, the step table, the offset per heading, and the
+    octile table (empty when `table` is false)."""
+    # Exactness needs S > 2.5·N² with N ≥ the steps of any path or heuristic (module docstring).
+    k = 2 * (width * height + width + height).bit_length() + 2
+    octile = octile_table(height, width, k, connectivity) if table else ([], 0)
+    rows = successor_rows(width, connectivity, k, 2 * width + 1 if table else 0)
+    return 1 << k, math.isqrt(2 << (2 * k)), rows, heading_offsets(width), octile
