@@ -131,7 +131,7 @@ class MapSearch:
     # and the open list (the cells still in it): the caller resets exactly those cells.
 
     def _run_table(self, s: int, t: int, g: list[int], arrive: bytearray) -> _Found:
-        rows, codes, w = self._rows, self._codes, self.width
+        rows, codes, w, done = self._rows, self._codes, self.width, _CLOSED
         table, centre = self._octile
         # Cell i's table position is i + (i // w)·(w + 1) (rows of 2w + 1): arithmetic, not a
         # lookup, which is slower warm but touches less memory when the caches are cold.
@@ -159,9 +159,9 @@ class MapSearch:
             else:
                 return order, stack, buckets
             a = arrive[i]
-            if a & _CLOSED:
+            if a & done:
                 continue  # a stale entry: i was reached more cheaply since it was pushed
-            arrive[i] = a | _CLOSED
+            arrive[i] = a | done
             expand(i)
             if i == t:
                 return order, stack, buckets
@@ -186,7 +186,7 @@ class MapSearch:
                             level.append(j)
 
     def _run(self, s: int, t: int, g: list[int], arrive: bytearray) -> _Found:
-        rows, codes, w = self._rows, self._codes, self.width
+        rows, codes, w, done = self._rows, self._codes, self.width, _CLOSED
         S, R = self._scale, self._diag - self._scale
         gy, gx = divmod(t, w)
         hx, hy = abs(s % w - gx), abs(s // w - gy)
@@ -210,9 +210,9 @@ class MapSearch:
             else:
                 return order, stack, buckets
             a = arrive[i]
-            if a & _CLOSED:
+            if a & done:
                 continue
-            arrive[i] = a | _CLOSED
+            arrive[i] = a | done
             expand(i)
             if i == t:
                 return order, stack, buckets
