@@ -104,7 +104,9 @@ class MapSearch:
                 g[i] = _FAR
         if n <= _POOL_MAX_CELLS:
             if n not in _POOL and len(_POOL) >= _POOL_SIZES:
-                _POOL.pop(next(iter(_POOL), n), None)  # the size pooled longest ago
+                sizes = list(_POOL)  # a snapshot: iterating the dict itself could race another thread
+                if sizes:
+                    _POOL.pop(sizes[0], None)  # the size pooled longest ago
             _POOL[n] = work
         return result
 
