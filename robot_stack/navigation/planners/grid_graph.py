@@ -54,7 +54,7 @@ from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_conn
 
 _Found = tuple[list[int], list[int], dict[int, list[int]]]  # expanded cells, open cells
 _Work = tuple[list[int], bytearray]  # g, and arrival heading | _CLOSED per cell
-_CLOSED = 16
+_CLOSED = 16  # the closed flag in a cell's arrival-heading byte (headings are 0–8)
 INF = float("inf")
 _FAR = 1 << 256            # g of an unreached cell: above any integer path cost
 _POOL: dict[int, _Work] = {}  # clean work arrays by map size (cells), free for the taking
@@ -87,8 +87,8 @@ class MapSearch:
         s, t = start[1] * w + start[0], goal[1] * w + goal[0]
         run = self._run_table if self._table else self._run
         # Work arrays come clean from a pool shared by all maps of this size (taking them out
-        # makes them this thread's); allocating them afresh is what dominates short queries
-        # (a list of n pointers, right after other code has churned the allocator and caches).
+        # makes them this thread's): no n-element arrays to allocate and fill per query (2 MB
+        # for g on 512×512), also for one-shot `astar()` calls on maps never seen before.
         work = _POOL.pop(n, None)
         if work is None:
             work = ([_FAR] * n, bytearray(n))
