@@ -10,6 +10,12 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# No per-example deadline: the suite runs on loaded 2-core CI machines and timing is never what a
+# property test asserts (performance is measured by bench/ scripts).
+settings.register_profile("robot-stack", deadline=None, print_blob=True)
+settings.load_profile("robot-stack")
 
 
 def _children() -> set[int]:
