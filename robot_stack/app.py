@@ -15,6 +15,7 @@ from the loop's `finally`).
 from __future__ import annotations
 
 import contextlib
+import gc
 import importlib
 import math
 import signal
@@ -351,13 +352,23 @@ def run_mission(rt: Runtime, planned: list[Cell] | None = None, handle_signals: 
     # deadline is not missed waiting for the interpreter.
     switch_interval = sys.getswitchinterval()
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    frozen = False
     try:
         with signals:
             rt.driver.open()
             rt.driver.enable()
             loop.publish("mission", mission_record(rt, rt.loop.clock.now(), planned or []))
+            # Everything built so far (modules, the network, the map, zenoh, ~40k objects) lives
+            # for the whole mission: move it out of the collector's generations, so an automatic
+            # full collection during the mission walks only what the mission allocated (a few
+            # hundred µs) instead of everything (7–11 ms here: an overrun at 100 Hz).
+            gc.collect()
+            gc.freeze()
+            frozen = True
             return loop.run()
     finally:
+        if frozen:
+            gc.unfreeze()
         rt.driver.stop()
         with contextlib.suppress(DriverError):
             rt.driver.disable()
