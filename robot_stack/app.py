@@ -17,7 +17,9 @@ from __future__ import annotations
 import contextlib
 import gc
 import importlib
+import logging
 import math
+import os
 import signal
 import sys
 from collections.abc import Callable, Iterator
@@ -48,7 +50,11 @@ from robot_stack.safety import StopCause
 from robot_stack.telemetry.records import MissionRecord
 from robot_stack.telemetry.sink import NullSink, TelemetrySink
 
+log = logging.getLogger(__name__)
+
 GIL_SWITCH_INTERVAL_S = 0.0005
+# SCHED_FIFO priority of the loop thread while it drives on the real clock (see `realtime_loop`)
+LOOP_RT_PRIORITY = 10
 
 # ------------------------------------------------------------------------------------------
 # map and mission
@@ -337,6 +343,33 @@ def stop_on_signals(loop: ControlLoop) -> Iterator[None]:
             signal.signal(s, h)
 
 
+@contextlib.contextmanager
+def realtime_loop(clock: Clock, priority: int = LOOP_RT_PRIORITY) -> Iterator[bool]:
+    """While inside, the calling thread runs SCHED_FIFO at `priority` if the clock is the real
+    one and the process may (root, CAP_SYS_NICE or RLIMIT_RTPRIO ≥ priority); yields whether it
+    does. Otherwise the thread stays as it was and a line is logged. Restores the previous
+    policy after. Why: on an ordinary thread every wake-up the loop causes (a frame written to
+    the adapter, a record for the telemetry thread) lets the woken thread preempt the loop on
+    its core; as a real-time thread the loop finishes its tick first (HIL write p50 ~0.3 ms →
+    0.05 ms here). The loop sleeps between ticks, and Linux's RT throttling still leaves 5 %
+    of the core to others should a tick ever spin. A fake clock (tests, simulation) never
+    sleeps, so it is never made real-time."""
+    if not isinstance(clock, MonotonicClock) or not hasattr(os, "sched_setscheduler"):
+        yield False
+        return
+    previous = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        log.info("control loop at normal priority (SCHED_FIFO %d not permitted: %s)", priority, exc)
+        yield False
+        return
+    try:
+        yield True
+    finally:
+        os.sched_setscheduler(0, previous[0], previous[1])
+
+
 def run_mission(rt: Runtime, planned: list[Cell] | None = None, handle_signals: bool = True) -> LoopResult:
     """Open and arm the drive, run the loop, and always stop, disable and close the drive and
     the sink. Raises DriverError if the drive cannot be opened or armed."""
@@ -365,7 +398,8 @@ def run_mission(rt: Runtime, planned: list[Cell] | None = None, handle_signals: 
             gc.collect()
             gc.freeze()
             frozen = True
-            return loop.run()
+            with realtime_loop(loop.clock):
+                return loop.run()
     finally:
         if frozen:
             gc.unfreeze()
