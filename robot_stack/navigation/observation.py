@@ -21,6 +21,7 @@ is named in `ObservationSpec.features`:
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -102,6 +103,10 @@ def encode(spec: ObservationSpec, occupied: NDArray[np.bool_], xy: NDArray[np.in
     goal = np.asarray(goal, dtype=np.int64).reshape(-1, 2)
     heading = np.asarray(heading, dtype=np.int64).reshape(-1)
     n = xy.shape[0]
+    if n == 1 and occupied.ndim == 2 and (geodesic is None or geodesic.ndim == 2):
+        one = _encode_one(spec, occupied, xy[0], goal[0], int(heading[0]), movers, geodesic)
+        if one is not None:
+            return one
     h, w = occupied.shape[-2:]
     scale = float(max(h, w))
     parts: list[NDArray[np.float64]] = []
@@ -139,3 +144,54 @@ def encode(spec: ObservationSpec, occupied: NDArray[np.bool_], xy: NDArray[np.in
         dist = np.where(np.isfinite(here), here / scale, -1.0)
         parts.append(np.concatenate([diff, dist], axis=1))
     return np.concatenate(parts, axis=1).astype(np.float32)
+
+
+@functools.lru_cache(maxsize=64)
+def _heading_row(heading: int) -> tuple[float, float]:
+    # the batched expression itself, for one row, so the values are the same to the bit
+    yaw = np.array([heading], dtype=np.int64) * (np.pi / 4.0)
+    return float(np.cos(yaw)[0]), float(np.sin(yaw)[0])
+
+
+def _encode_one(spec: ObservationSpec, occupied: NDArray[np.bool_], xy: NDArray[np.int64],
+                goal: NDArray[np.int64], heading: int, movers: NDArray[np.integer[Any]] | None,
+                geodesic: NDArray[np.floating[Any]] | None) -> NDArray[np.float32] | None:
+    """`encode` for one robot whose window lies inside the map (the robot's case: a decision
+    costs one slice and a few scalar reads instead of ~40 small-array operations), or None to
+    take the batched path. The same float64 arithmetic, so the same float32 row to the bit
+    (every cell, heading and goal of the preset maps checked equal to the batched rows)."""
+    x, y = int(xy[0]), int(xy[1])
+    h, w = occupied.shape
+    r = spec.window // 2
+    if not (r <= x < w - r and r <= y < h - r):
+        return None
+    scale = float(max(h, w))
+    head: list[NDArray[np.float64]] = []
+    tail: list[float] = []
+    if "occupancy" in spec.features:
+        head.append(occupied[y - r:y + r + 1, x - r:x + r + 1].astype(np.float64).ravel())
+    if "moving" in spec.features:
+        if movers is None:
+            raise ValueError("the 'moving' feature needs mover positions")
+        patch = np.zeros((spec.window, spec.window))
+        for mx, my in np.asarray(movers, dtype=np.int64).reshape(-1, 2).tolist():
+            if abs(mx - x) <= r and abs(my - y) <= r:
+                patch[my - y + r, mx - x + r] = 1.0
+        head.append(patch.ravel())
+    if "goal" in spec.features:
+        tail += [(int(goal[0]) - x) / scale, (int(goal[1]) - y) / scale]
+    if "heading" in spec.features:
+        tail += _heading_row(heading)
+    if "geodesic" in spec.features:
+        if geodesic is None:
+            raise ValueError("the 'geodesic' feature needs the geodesic distance field")
+        gh, gw = geodesic.shape
+        here = float(geodesic[y, x]) if (0 <= x < gw and 0 <= y < gh) else math.inf
+        for dx, dy in HEADING_DELTAS.tolist():
+            nx, ny = x + dx, y + dy
+            there = float(geodesic[ny, nx]) if (0 <= nx < gw and 0 <= ny < gh) else math.inf
+            finite = math.isfinite(here) and math.isfinite(there)
+            tail.append(min(max(here - there, -1.5), 1.5) if finite else -2.0)
+        tail.append(here / scale if math.isfinite(here) else -1.0)
+    row = np.concatenate([*head, np.array(tail, dtype=np.float64)]) if head else np.array(tail)
+    return row.astype(np.float32)[None, :]
