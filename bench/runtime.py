@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import json
 import os
 import subprocess
@@ -68,7 +69,22 @@ def hil_part(seconds: float) -> dict[str, Any]:
         cfg = apply_overrides(cfg, fw.link, None)
         sink = ZenohSink(cfg.robot.id, listen=("tcp/127.0.0.1:0",), queue_size=cfg.telemetry.queue_size)
         rt = build_runtime(cfg, sink=sink, profile=True)
-        result = run_mission(rt, handle_signals=False)
+        collections: list[tuple[int, float]] = []  # (generation, s) of each automatic collection
+        started: list[float] = []
+
+        def on_gc(phase: str, info: dict[str, int]) -> None:
+            if phase == "start":
+                started.append(time.perf_counter())
+            elif started:
+                t = time.perf_counter() - started.pop()
+                if rt.loop.timing.ticks > 0:  # during the mission, not the collect at arming
+                    collections.append((info["generation"], t))
+
+        gc.callbacks.append(on_gc)
+        try:
+            result = run_mission(rt, handle_signals=False)
+        finally:
+            gc.callbacks.remove(on_gc)
         loop = rt.loop
         stages = loop.stages or {}
         periods = np.asarray(loop.timing.periods_s)
@@ -83,7 +99,44 @@ def hil_part(seconds: float) -> dict[str, Any]:
             "period_mean_ms": float(periods.mean() * 1e3) if len(periods) else float("nan"),
             "telemetry_published": sink.stats.published, "telemetry_dropped": sink.stats.dropped,
             "rss_mb": rss_mb(), "torch_loaded": "torch" in sys.modules,
+            "gc_collections": {str(g): sum(1 for gen, _ in collections if gen == g) for g in range(3)},
+            "gc_max_us": max((t for _, t in collections), default=0.0) * 1e6,
         }
+
+
+def floor_part(seconds: float, rate_hz: float = 100.0) -> dict[str, Any]:
+    """The machine's own floor, in a child process like the HIL run: one thread, the runtime's
+    clock, scheduling (`realtime_loop`) and overrun rule, a fixed ~0.1 ms of numpy and Python
+    per tick, no link, no other thread. Overruns and stalls here are the host's (a vCPU that
+    is not run, a sleep that ends late), not the runtime's: the peer for the HIL figures."""
+    from robot_stack.app import realtime_loop
+    from robot_stack.clock import MonotonicClock
+
+    clock, period = MonotonicClock(), 1.0 / rate_hz
+    a = np.random.default_rng(0).random((5, 5))
+    n = int(seconds * rate_hz)
+    compute, cpu, periods = np.empty(n), np.empty(n), np.empty(n)
+    overruns = misses = 0
+    with realtime_loop(clock) as realtime:
+        deadline = last = clock.now()
+        for k in range(n):
+            clock.sleep_until(deadline)
+            start, c0 = clock.now(), time.thread_time()
+            x = a
+            for _ in range(20):
+                x = a @ x / (1.0 + float(np.abs(x).sum()))
+            end = clock.now()
+            compute[k], cpu[k], periods[k] = end - start, time.thread_time() - c0, start - last
+            last = start
+            deadline += period
+            if end > deadline:
+                missed = int((end - deadline) // period) + 1
+                overruns, misses, deadline = overruns + 1, misses + missed, deadline + missed * period
+    return {"seconds": seconds, "ticks": n, "realtime": realtime, "overruns": overruns,
+            "deadline_misses": misses, "compute": us(compute), "cpu": us(cpu),
+            "period_jitter": us(np.abs(periods[1:] - period)),
+            "stalls_over_1ms": int((compute > 1e-3).sum()), "late_wakeups_over_2ms": int(
+                (np.abs(periods[1:] - period) > 2e-3).sum())}
 
 
 def sim_part() -> dict[str, Any]:
@@ -170,18 +223,26 @@ def main() -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=60.0, help="length of the HIL run (default 60)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--part", choices=("hil",), help=argparse.SUPPRESS)
+    parser.add_argument("--floor-seconds", type=float, default=30.0,
+                        help="length of the machine-floor run (default 30)")
+    parser.add_argument("--part", choices=("hil", "floor"), help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.part == "hil":
-        print(json.dumps(hil_part(args.seconds)))
+    if args.part is not None:
+        part = hil_part(args.seconds) if args.part == "hil" else floor_part(args.floor_seconds)
+        print(json.dumps(part))
         return 0
     sim = sim_part()
     load_before = os.getloadavg()
-    child = subprocess.run([sys.executable, __file__, "--part", "hil", "--seconds", str(args.seconds)],
-                           capture_output=True, text=True, timeout=args.seconds + 120, check=True)
-    hil = json.loads(child.stdout.strip().splitlines()[-1])
+    children = {}
+    for part, seconds in (("floor", args.floor_seconds), ("hil", args.seconds)):
+        child = subprocess.run([sys.executable, __file__, "--part", part, "--seconds", str(args.seconds),
+                                "--floor-seconds", str(args.floor_seconds)],
+                               capture_output=True, text=True, timeout=seconds + 120, check=True)
+        children[part] = json.loads(child.stdout.strip().splitlines()[-1])
+    hil, floor = children["hil"], children["floor"]
     latency = decision_latency()
-    report = {"hil_odrive_slcan_100hz": hil, "in_process_sim": sim, "decision_latency": latency,
+    report = {"hil_odrive_slcan_100hz": hil, "machine_floor_100hz": floor, "in_process_sim": sim,
+              "decision_latency": latency,
               "loadavg_1min_before_after": [load_before[0], os.getloadavg()[0]], "cpus": os.cpu_count()}
     if args.json:
         print(json.dumps(report))
@@ -203,6 +264,18 @@ def main() -> int:
           f"(deadline misses {h['deadline_misses']}) in {h['ticks']} ticks   target: 0 overruns")
     print(f"  telemetry: {h['telemetry_published']} records published, {h['telemetry_dropped']} dropped; "
           f"runtime RSS {h['rss_mb']:.0f} MB (torch loaded: {h['torch_loaded']})")
+    gcc = h["gc_collections"]
+    print(f"  garbage collections during the mission: gen0 {gcc['0']}, gen1 {gcc['1']}, gen2 {gcc['2']}; "
+          f"longest {h['gc_max_us']:.0f} µs")
+    f, fj = floor, floor["period_jitter"]
+    print(f"Machine floor, same clock/scheduling/overrun rule, fixed ~0.1 ms work, one thread, no link "
+          f"({f['seconds']:.0f} s, SCHED_FIFO: {f['realtime']})")
+    print(f"  compute p50 {f['compute']['p50_us']:.0f} µs, p99 {f['compute']['p99_us']:.0f} µs, "
+          f"max {f['compute']['max_us']:.0f} µs; jitter p50 {fj['p50_us']:.0f} µs, "
+          f"p99 {fj['p99_us']:.0f} µs, "
+          f"max {fj['max_us']:.0f} µs; overruns {f['overruns']} in {f['ticks']} ticks "
+          f"({60.0 * f['overruns'] / f['seconds']:.1f}/min); stalls > 1 ms {f['stalls_over_1ms']}, "
+          f"late wake-ups > 2 ms {f['late_wakeups_over_2ms']}")
     print(f"In-process simulated drive, one thread, fake clock ({sim['ticks']} ticks, {sim['stop_cause']})")
     print(f"  {'stage':<14}{'p50 µs':>10}{'p99 µs':>10}{'max µs':>10}")
     rows = [*sim["stages"].items(), ("observation*", sim["observation"]), ("policy act*", sim["policy_act"]),
