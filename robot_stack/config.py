@@ -329,10 +329,14 @@ def _check(cfg: RuntimeConfig, source: str) -> None:
     t = cfg.telemetry
     need(t.mode in ("peer", "client", "router"), "telemetry", "mode", "must be peer, client or router")
     need(t.queue_size > 0, "telemetry", "queue_size", "must be > 0")
+    # The same check the zenoh session applies when it opens, so a bad endpoint fails at load,
+    # naming the file and field, not later when the robot arms.
+    from robot_stack.telemetry.zenoh_config import check_endpoint
+
     for name in ("listen", "connect"):
         for endpoint in getattr(t, name):
-            need(endpoint.startswith(("tcp/", "udp/", "unixsock-stream/")), "telemetry", name,
-                 "endpoints look like tcp/127.0.0.1:7447")
+            check_endpoint(endpoint, allow_non_loopback=t.allow_non_loopback, listen=name == "listen",
+                           source=f"{source}: [telemetry]")
 
 
 def _get(cfg: RuntimeConfig, section: str, name: str) -> Any:
