@@ -9,6 +9,7 @@ the same reward (only used for the Fig. 7 bars and for training).
 from __future__ import annotations
 
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -79,9 +80,7 @@ def run_compare(cfg: CompareConfig, out: Path, log: Any = sys.stderr) -> dict[st
             tag = f"{spec.replace(':', '_')}-m{moving}"
             per_method: dict[str, list[dict[str, Any]]] = {m: [] for m in cfg.methods}
             rewards: dict[str, list[float]] = {m: [] for m in cfg.methods}
-            overlay: dict[str, list[tuple[int, int]]] = {}
-            grid0 = None
-            overlay_ep: int | None = None
+            seed0: dict[str, Episodes] = {}
             for seed in range(cfg.seeds):
                 for method in cfg.methods:
                     print(f"compare: {tag} seed {seed} {method}", file=log, flush=True)
@@ -90,12 +89,7 @@ def run_compare(cfg: CompareConfig, out: Path, log: Any = sys.stderr) -> dict[st
                     per_method[method].append(summary)
                     rewards[method].extend(ep.rewards.tolist())
                     if seed == 0:
-                        # Every method sees the same episodes for a seed: draw the longest one.
-                        if overlay_ep is None:
-                            overlay_ep = int(np.argmax(np.where(np.isfinite(ep.shortest_cells),
-                                                                ep.shortest_cells, -1.0)))
-                        overlay[method] = ep.paths[overlay_ep]
-                        grid0 = ep.grids[overlay_ep]
+                        seed0[method] = ep
             methods = {m: aggregate(v) for m, v in per_method.items()}
             for m in cfg.methods:
                 pooled[m].append([r["success_rate"] for r in per_method[m]])
@@ -110,10 +104,9 @@ def run_compare(cfg: CompareConfig, out: Path, log: Any = sys.stderr) -> dict[st
             radar(_radar(methods), rad, f"normalised objectives, {spec}, {moving} movers")
             figures["reward bars (Fig. 7)"] = str(bars.relative_to(out))
             figures["radar (Fig. 12)"] = str(rad.relative_to(out))
-            if grid0 is not None:
+            if seed0:
                 ov = fig_dir / f"paths-{tag}.png"
-                path_overlay(grid0.occupied, overlay, ov,
-                             f"paths, {spec}, {moving} movers (held-out episode {overlay_ep})")
+                write_overlay(seed0, ov, f"paths, {spec}, {moving} movers")
                 figures["path overlay (Figs. 8-9)"] = str(ov.relative_to(out))
             scenarios.append({"env": spec, "moving": moving, "action_set": env_cfg.action_set,
                               "methods": methods, "per_seed": per_method, "figures": figures,
@@ -127,6 +120,54 @@ def run_compare(cfg: CompareConfig, out: Path, log: Any = sys.stderr) -> dict[st
               "budget": budget, "eval_episodes": cfg.eval_episodes, "reward": cfg.reward, "overall": overall}
     write_report(out, scenarios, config)
     return {"report_md": str(out / "report.md"), "report_json": str(out / "report.json"), "overall": overall}
+
+
+def check_same_episodes(episodes: Mapping[str, Episodes]) -> None:
+    """Raise RuntimeError unless every method ran the same episodes (map, start, goal, movers)."""
+    ref_name, ref = next(iter(episodes.items()))
+    for name, ep in episodes.items():
+        if len(ep.grids) != len(ref.grids):
+            raise RuntimeError(f"compare: {name} ran {len(ep.grids)} episodes, {ref_name} {len(ref.grids)}")
+        for i, (a, b) in enumerate(zip(ref.grids, ep.grids, strict=True)):
+            same = a.start == b.start and a.goal == b.goal and np.array_equal(a.occupied, b.occupied)
+            same = same and np.array_equal(ref.mover_trails[i][0], ep.mover_trails[i][0])
+            if not same:
+                raise RuntimeError(f"compare: held-out episode {i} differs between {ref_name} and {name}")
+
+
+def overlay_episode(episodes: Mapping[str, Episodes]) -> int:
+    """The episode to draw: solved by the most methods, then the longest (geodesic cells)."""
+    ref = next(iter(episodes.values()))
+    solved = np.sum([ep.success for ep in episodes.values()], axis=0)
+    length = np.where(np.isfinite(ref.shortest_cells), ref.shortest_cells, -1.0)
+    return int(np.lexsort((length, solved))[-1])
+
+
+def outcome(ep: Episodes, i: int) -> str:
+    return "reached" if ep.success[i] else "collided" if ep.collided[i] else "timed out"
+
+
+def write_overlay(episodes: Mapping[str, Episodes], path: Path, title: str) -> int:
+    """Every method's path in one common held-out episode, drawn to `path`; returns its index.
+
+    Raises RuntimeError if the methods did not run identical episodes. The movers' trails drawn
+    are those the first method met (movers never step onto the robot, so another method's
+    trails can differ where it stood in a mover's way; their first cells are common).
+    """
+    check_same_episodes(episodes)
+    i = overlay_episode(episodes)
+    ref = next(iter(episodes.values()))
+    grid = ref.grids[i]
+    assert grid.start is not None  # run_episodes records both
+    assert grid.goal is not None
+    solved = sum(bool(ep.success[i]) for ep in episodes.values())
+    path_overlay(grid.occupied, {m: ep.paths[i] for m, ep in episodes.items()}, path,
+                 f"{title}\nheld-out episode {i}: {grid.start} \u2192 {grid.goal}, "
+                 f"solved by {solved}/{len(episodes)} methods",
+                 start=grid.start, goal=grid.goal,
+                 outcomes={m: outcome(ep, i) for m, ep in episodes.items()},
+                 mover_trails=ref.mover_trails[i] if ref.mover_trails else None)
+    return i
 
 
 def _radar(methods: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:

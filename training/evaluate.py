@@ -82,12 +82,19 @@ class Episodes:
     grids: list[GridMap]
     rewards: NDArray[np.float64]
     decision_us: list[float] = field(default_factory=list)
+    # Per episode: the movers' cells at every step of it, (steps + 1, movers, 2); empty if none.
+    mover_trails: list[NDArray[np.int64]] = field(default_factory=list)
 
 
 def run_episodes(env_cfg: EnvConfig, decide: Decide, episodes: int, seed: int,
                  on_start: Callable[[VecGridEnv], None] | None = None) -> tuple[Episodes, VecGridEnv]:
-    """Run `episodes` held-out episodes (one per env copy) with `decide`; returns records and env."""
-    env = VecGridEnv(env_cfg, episodes, seed=seed, split="eval")
+    """Run `episodes` held-out episodes (one per env copy) with `decide`; returns records and env.
+
+    For one (env_cfg, episodes, seed) every policy gets the same episodes: the same map, start,
+    goal, heading, mover cells and mover random walk (copies are frozen, not reset, when they
+    finish, so one policy's finishing times cannot shift another copy's random draws).
+    """
+    env = VecGridEnv(env_cfg, episodes, seed=seed, split="eval", auto_reset=False)
     obs = env.reset()
     if on_start is not None:
         on_start(env)
@@ -98,6 +105,7 @@ def run_episodes(env_cfg: EnvConfig, decide: Decide, episodes: int, seed: int,
                      (int(env.start[i, 0]), int(env.start[i, 1])), (int(env.goal[i, 0]), int(env.goal[i, 1])))
              for i in range(n)]
     trace = [env.xy.copy()]
+    mover_trace = [env.movers.copy()]
     active = np.ones(n, dtype=bool)
     success = np.zeros(n, dtype=bool)
     collided = np.zeros(n, dtype=bool)
@@ -114,17 +122,21 @@ def run_episodes(env_cfg: EnvConfig, decide: Decide, episodes: int, seed: int,
         success |= active & res.reached
         collided |= active & res.collided
         trace.append(np.where(active[:, None], res.xy_after, trace[-1]))
+        mover_trace.append(env.movers.copy())
         lengths += active
         active &= ~ended
         obs = res.obs
         if not active.any():
             break
     cells = np.stack(trace)  # (T + 1, n, 2)
+    movers = np.stack(mover_trace)  # (T + 1, n, K, 2)
+    trails = [movers[: lengths[i] + 1, i].copy() for i in range(n)]
     paths: list[list[tuple[int, int]]] = []
     for i in range(n):
         p = [(int(c[0]), int(c[1])) for c in cells[: lengths[i] + 1, i]]
         paths.append([c for j, c in enumerate(p) if j == 0 or c != p[j - 1]])
-    return (Episodes(success, collided, paths, shortest, taken, start_heading, grids, rewards), env)
+    return (Episodes(success, collided, paths, shortest, taken, start_heading, grids, rewards,
+                     mover_trails=trails), env)
 
 
 def summarise(ep: Episodes, max_gap_episodes: int = MAX_GAP_EPISODES) -> dict[str, Any]:

@@ -84,25 +84,41 @@ def radar(scores: Mapping[str, Mapping[str, float]], path: Path, title: str) -> 
 
 
 def path_overlay(occupied: NDArray[np.bool_], paths: Mapping[str, Sequence[tuple[int, int]]],
-                 path: Path, title: str) -> None:
-    """Each method's cell path drawn over the map (origin lower-left, y up), Figs. 8–9."""
+                 path: Path, title: str, start: tuple[int, int], goal: tuple[int, int],
+                 outcomes: Mapping[str, str] | None = None,
+                 mover_trails: NDArray[np.int64] | None = None) -> None:
+    """Each method's cell path for one episode over the map (origin lower-left, y up), Figs. 8–9.
+
+    `start`/`goal` are the episode's own (not read off any path, which may end in a collision);
+    `outcomes` labels each method ("reached", "collided", "timed out"); a path that ends short
+    of the goal is marked with an x where it ended, a path of 0 moves with a dot at the start.
+    `mover_trails` (steps + 1, K, 2): the movers' cells during the episode, drawn faint with
+    their first cells as squares.
+    """
     plt = _plt()
     h, w = occupied.shape
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig, ax = plt.subplots(figsize=(9.5, 6.5))
     ax.imshow(occupied, origin="lower", cmap="Greys", extent=(-0.5, w - 0.5, -0.5, h - 0.5))
+    if mover_trails is not None and mover_trails.size:
+        for k in range(mover_trails.shape[1]):
+            ax.plot(mover_trails[:, k, 0], mover_trails[:, k, 1], color="tab:orange", lw=0.8, alpha=0.35)
+        ax.plot(mover_trails[0, :, 0], mover_trails[0, :, 1], "s", color="tab:orange", ms=6, alpha=0.8,
+                label=f"movers ({mover_trails.shape[1]}, first cells and trails)")
     for i, (name, cells) in enumerate(paths.items()):
         if not cells:
             continue
         xy = np.asarray(cells, dtype=float) + (i - len(paths) / 2) * 0.06  # offset overlapping lines
-        ax.plot(xy[:, 0], xy[:, 1], lw=1.6, label=f"{name} ({len(cells) - 1} moves)")
-    first = next((c for c in paths.values() if c), None)
-    if first:
-        ax.plot(*first[0], "go", ms=8)
-        ax.plot(*first[-1], "r*", ms=12)
+        outcome = f", {outcomes[name]}" if outcomes and name in outcomes else ""
+        (line,) = ax.plot(xy[:, 0], xy[:, 1], lw=1.6, marker="." if len(cells) == 1 else None,
+                          ms=9, label=f"{name} ({len(cells) - 1} moves{outcome})")
+        if tuple(cells[-1]) != tuple(goal):
+            ax.plot(xy[-1, 0], xy[-1, 1], "x", color=line.get_color(), ms=9, mew=2)
+    ax.plot(*start, "go", ms=9, label=f"start {tuple(start)}")
+    ax.plot(*goal, "r*", ms=14, label=f"goal {tuple(goal)}")
     ax.set_xlim(-0.5, w - 0.5)
     ax.set_ylim(-0.5, h - 0.5)
-    ax.set_title(title)
-    ax.legend(loc="upper left", fontsize=7)
+    ax.set_title(title, fontsize=9)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -72,13 +72,21 @@ class StepResult:
 
 
 class VecGridEnv:
-    """N lock-step copies of the navigation task. `split` is "train" or "eval" (held out)."""
+    """N lock-step copies of the navigation task. `split` is "train" or "eval" (held out).
 
-    def __init__(self, config: EnvConfig, n_envs: int, seed: int, split: str = "train") -> None:
+    `auto_reset=False` (evaluation): a finished copy is frozen instead of reset, so no reset ever
+    draws from the shared generator mid-run. With auto-reset, when each copy finishes (which
+    depends on the policy) shifts every later draw, so the movers' random walks would differ
+    between two policies evaluated with the same seed; frozen, step t draws the same numbers
+    whatever the policy, and every method meets the same movers.
+    """
+
+    def __init__(self, config: EnvConfig, n_envs: int, seed: int, split: str = "train",
+                 auto_reset: bool = True) -> None:
         if config.mode not in maps.MODES:
             from robot_stack.errors import UserInputError
             raise UserInputError(f"--mode: unknown mode {config.mode!r} (known: {', '.join(maps.MODES)})")
-        self.config, self.n, self.split = config, n_envs, split
+        self.config, self.n, self.split, self.auto_reset = config, n_envs, split, auto_reset
         self.rng = np.random.default_rng(seed)
         self.actions = get_action_set(config.action_set)
         self.spec = config.observation
@@ -123,6 +131,7 @@ class VecGridEnv:
         self.start = np.zeros((n_envs, 2), dtype=np.int64)
         self.map_ids = np.zeros(n_envs, dtype=np.int64)
         self.episode_count = np.zeros(n_envs, dtype=np.int64)  # resets so far, per copy
+        self.done = np.zeros(n_envs, dtype=bool)  # finished and frozen (auto_reset=False only)
 
     @staticmethod
     def action_table(name: str) -> dict[str, Any]:
@@ -162,6 +171,7 @@ class VecGridEnv:
         self.heading[idx] = self.rng.integers(0, 8, size=idx.size) if c.action_set == "grid8" \
             else 2 * self.rng.integers(0, 4, size=idx.size)
         self.steps[idx] = 0
+        self.done[idx] = False
         self.episode_count[idx] += 1
         if c.moving:
             self._place_movers(idx)
@@ -241,6 +251,11 @@ class VecGridEnv:
         target, heading, blocked = step_cells(self.actions, self.occupied, self.xy, self.heading, action)
         if self.config.moving:
             blocked |= np.any(np.all(self.movers == target[:, None, :], axis=2), axis=1)
+        frozen = self.done.copy()
+        if frozen.any():  # finished copies keep their last state and report nothing new
+            target = np.where(frozen[:, None], self.xy, target)
+            heading = np.where(frozen, self.heading, heading)
+            blocked &= ~frozen
         turn = (heading - self.heading) % 8
         turn = np.minimum(turn, 8 - turn)
         moved = np.any(target != self.xy, axis=1) & ~blocked
@@ -252,11 +267,17 @@ class VecGridEnv:
         collided = blocked
         phi = self.potential()
         r = reward(self.config.reward, self.weights, reached, collided, -phi, turn, moved_cells)
-        terminated = reached | collided
-        truncated = ~terminated & (self.steps >= self.config.max_steps)
+        terminated = (reached | collided) & ~frozen
+        truncated = ~terminated & ~frozen & (self.steps >= self.config.max_steps)
+        if frozen.any():
+            reached &= ~frozen
+            r = np.where(frozen, np.float32(0.0), r)
         next_obs = self.observe()
         xy_after = self.xy.copy()
         ended = np.nonzero(terminated | truncated)[0]
+        if not self.auto_reset:
+            self.done[ended] = True
+            ended = ended[:0]
         obs = next_obs
         if ended.size:
             self._reset(ended)
