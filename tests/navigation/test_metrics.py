@@ -33,6 +33,9 @@ def test_wilson_interval_reference_values() -> None:
     assert (lo, hi) == pytest.approx((0.9312, 0.9594), abs=5e-4)
     assert wilson_interval(0, 10)[0] == 0.0
     assert wilson_interval(10, 10)[1] == 1.0
+    for n in (7, 300, 1000, 12345):  # exact at the ends, not 0.9999999999999999
+        assert wilson_interval(n, n)[1] == 1.0
+        assert wilson_interval(0, n)[0] == 0.0
     assert wilson_interval(0, 0) == (0.0, 1.0)
     with pytest.raises(ValueError):
         wilson_interval(3, 2)
