@@ -23,11 +23,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from robot_stack.navigation.observation import ObservationSpec
 from training.baselines import PlannerPolicy
-from training.evaluate import evaluate_policy, run_episodes, summarise
+from training.evaluate import evaluate_policy, greedy_success, run_episodes, summarise
 from training.export import export_artifact
 from training.pipeline import sample_observations
 from training.presets import get_preset
@@ -47,18 +45,7 @@ STOP_AT = {"env1": 0.995, "maps": 0.98, "moving": 0.97, "env1-local": 0.99}
 
 
 def _train_split_success(agent: Any, env_cfg: EnvConfig, episodes: int = 200) -> float:
-    env = VecGridEnv(env_cfg, episodes, seed=4242, split="train")
-    obs = env.reset()
-    done = np.zeros(episodes, bool)
-    ok = np.zeros(episodes, bool)
-    for _ in range(env_cfg.max_steps):
-        res = env.step(np.argmax(agent.q_values(obs), axis=1))
-        ok |= ~done & res.reached
-        done |= res.terminated | res.truncated
-        obs = res.obs
-        if done.all():
-            break
-    return float(ok.mean())
+    return greedy_success(agent, env_cfg, episodes, seed=4242, split="train")
 
 
 def run(name: str, budget_s: float, out: Path, seed: int) -> dict[str, Any]:

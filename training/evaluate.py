@@ -86,6 +86,24 @@ class Episodes:
     mover_trails: list[NDArray[np.int64]] = field(default_factory=list)
 
 
+def greedy_success(agent: Any, env_cfg: EnvConfig, episodes: int, seed: int, split: str) -> float:
+    """Fraction of `episodes` first episodes (one per env copy) that a torch agent solves acting
+    greedily on its Q-values; a cheap in-training check (the reported figures come from the
+    exported ONNX file through `run_episodes`). Copies that finish are masked, not counted again."""
+    env = VecGridEnv(env_cfg, episodes, seed=seed, split=split)
+    obs = env.reset()
+    done = np.zeros(episodes, bool)
+    success = np.zeros(episodes, bool)
+    for _ in range(env_cfg.max_steps):
+        res = env.step(np.argmax(agent.q_values(obs), axis=1))
+        success |= ~done & res.reached
+        done |= res.terminated | res.truncated
+        obs = res.obs
+        if done.all():
+            break
+    return float(success.mean())
+
+
 def run_episodes(env_cfg: EnvConfig, decide: Decide, episodes: int, seed: int,
                  on_start: Callable[[VecGridEnv], None] | None = None) -> tuple[Episodes, VecGridEnv]:
     """Run `episodes` held-out episodes (one per env copy) with `decide`; returns records and env.

@@ -2,28 +2,17 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from robot_stack.navigation.observation import ObservationSpec
+from training.evaluate import greedy_success
 from training.presets import get_preset
 from training.trainer import TrainConfig, train
-from training.vec_env import EnvConfig, VecGridEnv
+from training.vec_env import EnvConfig
 
 
 def _greedy_success(agent, env_cfg: EnvConfig, episodes: int = 200) -> float:  # type: ignore[no-untyped-def]
-    env = VecGridEnv(env_cfg, episodes, seed=99, split="eval")
-    obs = env.reset()
-    done = np.zeros(episodes, bool)
-    success = np.zeros(episodes, bool)
-    for _ in range(env_cfg.max_steps):
-        res = env.step(np.argmax(agent.q_values(obs), axis=1))
-        success |= ~done & res.reached
-        done |= res.terminated | res.truncated
-        obs = res.obs
-        if done.all():
-            break
-    return float(success.mean())
+    return greedy_success(agent, env_cfg, episodes, seed=99, split="eval")
 
 
 def test_dqn_learns_a_tiny_map_from_local_features_only() -> None:
