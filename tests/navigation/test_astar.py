@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from robot_stack.errors import UserInputError
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners import GridGraph, astar, dijkstra, geodesic_distance
-from robot_stack.navigation.planners.grid_graph import _FAR, _POOL
+from robot_stack.navigation.planners.grid_graph import _FAR, _POOL, _SHUT, INF
 
 from .strategies import grid_with_endpoints
 
@@ -184,9 +184,10 @@ def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
         if ref.found:
             assert got.cost == pytest.approx(ref.cost, abs=1e-9)
             assert assert_valid_path(grid, got.path, start, goal, 8) == pytest.approx(got.cost, abs=1e-9)
-    g, arrive = _POOL[130 * 130]  # arrival headings are written before they are read
-    assert set(g) == {_FAR}
-    assert not any(a & 16 for a in arrive)  # no closed flags left
+    assert graph._search._small  # 130×130 still runs the small-map (float) loop
+    g, arrive = _POOL[130 * 130, True]  # arrival headings are written before they are read
+    assert set(g) == {INF}
+    assert max(arrive) < _SHUT  # no closed flags left
 
 
 @pytest.mark.parametrize("conn", [4, 8])
@@ -212,6 +213,8 @@ def test_both_search_loops_match_dijkstra_on_shared_work_arrays(monkeypatch: pyt
                     assert got.cost == pytest.approx(ref.cost, abs=1e-9)
                     walked = assert_valid_path(grid, got.path, start, goal, conn)
                     assert walked == pytest.approx(got.cost, abs=1e-9)
-            g, arrive = _POOL[occ.size]
-            assert set(g) == {_FAR}
-            assert not any(a & 16 for a in arrive)  # no closed flags left
+            small = table_entries > 0
+            assert graph._search._small == small
+            g, arrive = _POOL[occ.size, small]
+            assert set(g) == ({INF} if small else {_FAR})
+            assert not any(a & 16 for a in arrive) if not small else max(arrive) < _SHUT  # none closed

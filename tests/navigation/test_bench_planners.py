@@ -11,7 +11,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_bench_costs_agree_with_networkx_and_pathfinding() -> None:
-    args = ["--maps", "40", "--large-size", "48", "--large-queries", "4", "--json"]
+    # 4 large queries: too few for 4 batches, so that set runs interleaved only
+    args = ["--maps", "40", "--large-size", "48", "--large-queries", "4", "--batch", "10", "--json"]
     proc = subprocess.run([sys.executable, str(ROOT / "bench" / "planners.py"), *args], capture_output=True,
                           text=True, timeout=120, check=False)
     assert proc.returncode == 0, proc.stderr
@@ -20,4 +21,5 @@ def test_bench_costs_agree_with_networkx_and_pathfinding() -> None:
         assert row["mismatches"] == []
         assert row["GridGraph_median_us"] > 0
         assert row["networkx_median_us"] > 0
-    assert [r["queries"] for r in out["results"]] == [40, 4]
+    assert [(r["queries"], r["protocol"]) for r in out["results"]] == [
+        (40, "interleaved"), (40, "batches of 10"), (4, "interleaved")]

@@ -7,8 +7,8 @@ pruning, is a function of that byte and of the heading the cell was entered alon
 precomputed once per map width in a 9 × 256 table of step tuples (`layout.successor_rows`).
 The loop does one table lookup per expanded cell; on maps up to about 180×180 the heuristic is
 one more lookup (`layout.octile_table`, shared by all maps of a size). The arrival heading is
-also the parent link, so the work arrays are g and one byte per cell: that heading, plus a
-closed flag (bit 4).
+also the parent link, so the work arrays are g and the arrival heading per cell (with a closed
+flag).
 
 Canonical successors (Sturtevant & Rabin 2016, the ordering behind jump point search), for the
 8-connected grid without corner cutting (a diagonal step needs both orthogonal neighbours free):
@@ -28,11 +28,25 @@ is picked from the map size; equal real costs give equal integers, so f ties are
 octile heuristic is the integer cost of the obstacle-free octile path, hence still consistent.
 The reported cost is recomputed from the step counts as a float, a + b·√2.
 
+Two loops run that search; they differ in how numbers are held, not in what they expand:
+
+- Maps up to about 180×180 (`_search_small`): the integers are held as floats. Every g and f
+  stays below 2^53 there (checked per map shape), where float sums of integers are exact, so
+  nothing is rounded; float arithmetic and comparisons are the ones CPython's interpreter
+  specialises (an unreached cell's g is `inf`, a one-word float, where the integer loop needs a
+  many-digit sentinel that deoptimises every comparison). The arrival headings are a list of
+  `heading << 8` (a step-table row index, no shift per expansion) plus `_SHUT` once closed.
+  About 10 % faster per 30×30 query than the integer loop (17.1 against 19.4 µs warm).
+- Larger maps (`_search_large`): Python ints, a bytearray of headings, the heuristic computed
+  from |dx|, |dy| (a lookup table would be too big).
+
 The open list is one LIFO list of cells per f value plus a heap of the distinct f values
 (a few thousand distinct values against tens of thousands of entries on 512×512): pushing is
 a list append, and the heap is touched once per f level. Ties are broken deterministically
 (same inputs, same path): among equal f, last in first out, i.e. depth first towards the goal,
-successors in the table's order (compass order from east, counter-clockwise, pruned).
+successors in the table's order (compass order from east, counter-clockwise, pruned). The
+small-map loop carries the last equal-f successor straight into the next iteration instead of
+pushing and popping it: the same order, two calls fewer per expansion.
 """
 
 from __future__ import annotations
@@ -40,6 +54,7 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 from heapq import heappop, heappush
+from typing import NamedTuple
 
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners.layout import (
@@ -52,15 +67,15 @@ from robot_stack.navigation.planners.layout import (
 )
 from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_connectivity, check_endpoint
 
-_Found = tuple[list[int], list[int], dict[int, list[int]]]  # expanded cells, open cells
-_Work = tuple[list[int], bytearray]  # g, and arrival heading | _CLOSED per cell
-_CLOSED = 16  # the closed flag in a cell's arrival-heading byte (headings are 0–8)
 INF = float("inf")
-_FAR = 1 << 256            # g of an unreached cell: above any integer path cost
-_POOL: dict[int, _Work] = {}  # clean work arrays by map size (cells), free for the taking
-_POOL_SIZES = 4
+_CLOSED = 16  # the large-map loop: closed flag in a cell's arrival-heading byte (headings 0–8)
+_SHUT = 1 << 12  # the small-map loop: added to a closed cell's heading << 8 (at most 8 << 8)
+_FAR = 1 << 256  # the large-map loop: g of an unreached cell, above any integer path cost
+_POOL: dict[tuple[int, bool], tuple[list[int] | list[float], list[int] | bytearray]] = {}
+_POOL_SIZES = 4  # clean work arrays (g, arrival) for this many (cells, small-loop) keys
 _POOL_MAX_CELLS = 1 << 22  # larger maps' work arrays are not kept (~40 MB)
-_TABLE_ENTRIES = 1 << 17   # up to this octile-table size (about 180×180 maps), look h up
+_TABLE_ENTRIES = 1 << 17  # up to this octile-table size (about 180×180 maps), the small-map loop
+_EXACT_FLOAT = 1 << 53  # integers below this add and compare exactly as floats
 
 
 class MapSearch:
@@ -77,80 +92,73 @@ class MapSearch:
         self.width, self.height, self.occupied = width, height, occupied
         self.size = width * height
         self._codes = neighbour_codes(occupied, height, width)
-        self._table = (2 * height + 1) * (2 * width + 1) <= _TABLE_ENTRIES
-        self._scale, self._diag, self._rows, self._back, self._octile = _shape_tables(
-            height, width, connectivity, self._table)
+        self._small = (2 * height + 1) * (2 * width + 1) <= _TABLE_ENTRIES
+        self._tables = _shape_tables(height, width, connectivity, self._small)
+        self._small = self._tables.small  # False where floats would not be exact
 
     def search(self, start: Cell, goal: Cell) -> PlanResult:
         """A* from `start` to `goal`, both in-map free cells (the caller checks). Blocking, pure CPU."""
-        w, n = self.width, self.size
-        s, t = start[1] * w + start[0], goal[1] * w + goal[0]
-        run = self._run_table if self._table else self._run
+        return (self._search_small if self._small else self._search_large)(start, goal)
+
+    def _search_small(self, start: Cell, goal: Cell) -> PlanResult:
+        w, n, tb = self.width, self.size, self._tables
+        (sx, sy), (gx, gy) = start, goal
+        s, t = sy * w + sx, gy * w + gx
         # Work arrays come clean from a pool shared by all maps of this size (taking them out
-        # makes them this thread's): no n-element arrays to allocate and fill per query (2 MB
-        # for g on 512×512), also for one-shot `astar()` calls on maps never seen before.
-        work = _POOL.pop(n, None)
-        if work is None:
-            work = ([_FAR] * n, bytearray(n))
-        g, arrive = work
-        # On an exception the arrays are dropped: which cells the search touched is unknown.
-        order, stack, buckets = run(s, t, g, arrive)
-        result = self._result(s, t, g, arrive, order)
-        for i in order:  # every cell with a g was expanded or is still open: reset exactly those
-            g[i] = _FAR
-            arrive[i] = 0
-        for level in (stack, *buckets.values()):
-            for i in level:
-                g[i] = _FAR
-        if n <= _POOL_MAX_CELLS:
-            if n not in _POOL and len(_POOL) >= _POOL_SIZES:
-                sizes = list(_POOL)  # a snapshot: iterating the dict itself could race another thread
-                if sizes:
-                    _POOL.pop(sizes[0], None)  # the size pooled longest ago
-            _POOL[n] = work
-        return result
-
-    def _result(self, s: int, t: int, g: list[int], arrive: bytearray, order: list[int]) -> PlanResult:
-        """order: the cells expanded; the goal t is the last one when it was reached."""
-        if not order or order[-1] != t:
-            return PlanResult(False, [], INF, len(order))
-        w, back, path, i = self.width, self._back, [], t
-        while i != s:
-            path.append((i % w, i // w))
-            i -= back[arrive[i] & 15]  # the arrival heading is the parent link
-        path.append((s % w, s // w))
-        path.reverse()
-        # g[t] = a·S + b·D = L·S + b·(D − S) for L = a + b steps: recover b, the diagonals.
-        steps, scale = len(path) - 1, self._scale
-        diagonals = (g[t] - steps * scale) // (self._diag - scale)
-        # Positional: a keyword call into the dataclass __init__ costs ~4 µs more when the CPU
-        # caches are cold (as after another planner ran), a tenth of a 30×30 query.
-        return PlanResult(True, path, (steps - diagonals) + diagonals * SQRT2, len(order))
-
-    # The two loops below differ only in how f's heuristic term is found: looked up in the
-    # octile table (small maps), or computed from |dx|, |dy| (large maps, where the table would
-    # be too big). Both return the cells expanded in order (the goal last if it was reached)
-    # and the open list (the cells still in it): the caller resets exactly those cells.
-
-    def _run_table(self, s: int, t: int, g: list[int], arrive: bytearray) -> _Found:
-        rows, codes, w, done = self._rows, self._codes, self.width, _CLOSED
-        table, centre = self._octile
-        # Cell i's table position is i + (i // w)·(w + 1) (rows of 2w + 1): arithmetic, not a
-        # lookup, which is slower warm but touches less memory when the caches are cold.
+        # makes them this thread's): no n-element arrays to allocate, fill and free per query,
+        # also for one-shot `astar()` calls on maps never seen before. On an exception they
+        # are dropped: which cells the search touched is unknown.
+        work = _POOL.pop((n, True), None)
+        g: list[float]
+        arrive: list[int]
+        g, arrive = work if work is not None else ([INF] * n, [0] * n)  # type: ignore[assignment]
+        rows, codes, table, shut = tb.rows, self._codes, tb.octile, _SHUT
         w1 = w + 1
-        c0 = centre - (t + t // w * w1)  # table[i + i // w * w1 + c0] = h(i)
+        c0 = tb.centre - (t + t // w * w1)  # table[i + i // w * w1 + c0] = h(i)
         lim = table[s + s // w * w1 + c0]  # the current minimum f
-        g[s] = 0
-        arrive[s] = START
+        g[s] = 0.0
+        arrive[s] = START << 8
         # The open list: one LIFO list of cells per f value, and a heap of those f values.
         # The list of the current minimum f (`stack`) is drained first.
-        stack = [s]
+        stack: list[int] = []
         push, pop = stack.append, stack.pop
-        buckets: dict[int, list[int]] = {}
-        levels: list[int] = []
-        order: list[int] = []
+        buckets: dict[float, list[int]] = {}
+        levels: list[float] = []
+        order: list[int] = []  # the cells expanded
         expand = order.append
+        i = s
         while True:
+            a = arrive[i]
+            if a < shut:  # else a stale entry: i was reached more cheaply since it was pushed
+                arrive[i] = a + shut
+                expand(i)
+                if i == t:
+                    break
+                gi = g[i]
+                base = i + i // w * w1 + c0
+                tie = -1  # the last successor with f = lim: expanded next, as if pushed and popped
+                for off, cost, dh, k in rows[a + codes[i]]:
+                    j = i + off
+                    ng = gi + cost
+                    # No closed check needed: a closed cell already holds its optimal g (and heading).
+                    if ng < g[j]:
+                        g[j] = ng
+                        arrive[j] = k  # also the parent link: j came from j - offset(k)
+                        f = ng + table[base + dh]
+                        if f == lim:  # f ≥ lim always (consistent heuristic): a tie
+                            if tie >= 0:
+                                push(tie)
+                            tie = j
+                        else:
+                            level = buckets.get(f)
+                            if level is None:
+                                buckets[f] = [j]
+                                heappush(levels, f)
+                            else:
+                                level.append(j)
+                if tie >= 0:
+                    i = tie
+                    continue
             if stack:
                 i = pop()
             elif levels:
@@ -159,43 +167,50 @@ class MapSearch:
                 push, pop = stack.append, stack.pop
                 i = pop()
             else:
-                return order, stack, buckets
-            a = arrive[i]
-            if a & done:
-                continue  # a stale entry: i was reached more cheaply since it was pushed
-            arrive[i] = a | done
-            expand(i)
-            if i == t:
-                return order, stack, buckets
-            gi = g[i]
-            base = i + i // w * w1 + c0
-            for off, cost, dh, k in rows[a << 8 | codes[i]]:
-                j = i + off
-                ng = gi + cost
-                # No closed check needed: a closed cell already holds its optimal g (and heading).
-                if ng < g[j]:
-                    g[j] = ng
-                    arrive[j] = k  # also the parent link: j came from j - offset(k)
-                    f = ng + table[base + dh]
-                    if f == lim:  # f ≥ lim always (consistent heuristic): a tie
-                        push(j)
-                    else:
-                        level = buckets.get(f)
-                        if level is None:
-                            buckets[f] = [j]
-                            heappush(levels, f)
-                        else:
-                            level.append(j)
+                break
+        if i == t:
+            back, path = tb.back, []
+            while i != s:
+                path.append((i % w, i // w))
+                i -= back[(arrive[i] - shut) >> 8]  # the arrival heading is the parent link
+            path.append(start)
+            path.reverse()
+            result = self._found(path, int(g[t]), len(order))
+        else:
+            result = PlanResult(False, [], INF, len(order))
+        for i in order:  # every cell with a g was expanded or is still open: reset exactly those
+            g[i] = INF
+            arrive[i] = 0
+        for level in (stack, *buckets.values()):
+            for i in level:
+                g[i] = INF
+        _give_back((n, True), (g, arrive))
+        return result
 
-    def _run(self, s: int, t: int, g: list[int], arrive: bytearray) -> _Found:
-        rows, codes, w, done = self._rows, self._codes, self.width, _CLOSED
-        S, R = self._scale, self._diag - self._scale
+    def _found(self, path: list[Cell], cost: int, expanded: int) -> PlanResult:
+        """path: start to goal; cost: its integer cost a·S + b·D (module docstring)."""
+        # cost = L·S + b·(D − S) for L = a + b steps: recover b, the diagonals.
+        steps, tb = len(path) - 1, self._tables
+        diagonals = (cost - steps * tb.scale) // (tb.diag - tb.scale)
+        # Positional: a keyword call into the dataclass __init__ costs ~4 µs more when the CPU
+        # caches are cold (as after another planner ran), a tenth of a 30×30 query.
+        return PlanResult(True, path, (steps - diagonals) + diagonals * SQRT2, expanded)
+
+    def _search_large(self, start: Cell, goal: Cell) -> PlanResult:
+        w, n, tb = self.width, self.size, self._tables
+        s, t = start[1] * w + start[0], goal[1] * w + goal[0]
+        work = _POOL.pop((n, False), None)  # as in _search_small
+        g: list[int]
+        arrive: bytearray
+        g, arrive = work if work is not None else ([_FAR] * n, bytearray(n))  # type: ignore[assignment]
+        rows, codes, done = tb.rows, self._codes, _CLOSED
+        S, R = tb.scale, tb.diag - tb.scale
         gy, gx = divmod(t, w)
         hx, hy = abs(s % w - gx), abs(s // w - gy)
         lim = hx * S + hy * R if hx > hy else hy * S + hx * R  # the current minimum f
         g[s] = 0
         arrive[s] = START
-        stack = [s]  # the open list as in _run_table
+        stack = [s]  # the open list as in _search_small
         push, pop = stack.append, stack.pop
         buckets: dict[int, list[int]] = {}
         levels: list[int] = []
@@ -210,14 +225,14 @@ class MapSearch:
                 push, pop = stack.append, stack.pop
                 i = pop()
             else:
-                return order, stack, buckets
+                break
             a = arrive[i]
             if a & done:
                 continue
             arrive[i] = a | done
             expand(i)
             if i == t:
-                return order, stack, buckets
+                break
             gi = g[i]
             yi, xi = divmod(i, w)
             xi -= gx
@@ -244,6 +259,35 @@ class MapSearch:
                             heappush(levels, f)
                         else:
                             level.append(j)
+        if order and order[-1] == t:
+            back, path, i = tb.back, [], t
+            while i != s:
+                path.append((i % w, i // w))
+                i -= back[arrive[i] & 15]
+            path.append(start)
+            path.reverse()
+            result = self._found(path, g[t], len(order))
+        else:
+            result = PlanResult(False, [], INF, len(order))
+        for i in order:
+            g[i] = _FAR
+            arrive[i] = 0
+        for level in (stack, *buckets.values()):
+            for i in level:
+                g[i] = _FAR
+        _give_back((n, False), (g, arrive))
+        return result
+
+
+def _give_back(key: tuple[int, bool], work: tuple[list[int] | list[float], list[int] | bytearray]) -> None:
+    """Return clean work arrays to the pool, dropping the key pooled longest ago if it is full."""
+    if key[0] > _POOL_MAX_CELLS:
+        return
+    if key not in _POOL and len(_POOL) >= _POOL_SIZES:
+        keys = list(_POOL)  # a snapshot: iterating the dict itself could race another thread
+        if keys:
+            _POOL.pop(keys[0], None)
+    _POOL[key] = work
 
 
 class GridGraph:
@@ -276,14 +320,27 @@ class GridGraph:
         return ms.search(start, goal)
 
 
+class _Tables(NamedTuple):
+    """What `MapSearch` needs besides the neighbour codes, shared by all maps of one shape."""
+
+    small: bool  # the small-map loop (floats) runs: the octile table fits and floats are exact
+    scale: int  # S = 2^k, the cost of an axis step
+    diag: int  # D = ⌊√2·S⌋, of a diagonal step
+    rows: list[tuple[Step, ...]]  # the step table, in the form of the loop that runs
+    back: list[int]  # flat offset of a step along each heading
+    octile: list[float]  # the small-map loop: the heuristic table (else empty) ...
+    centre: int  # ... and its centre
+
+
 @lru_cache(maxsize=16)
-def _shape_tables(height: int, width: int, connectivity: int, table: bool) -> tuple[
-        int, int, list[tuple[Step, ...]], list[int], tuple[list[int], int]]:
-    """What `MapSearch` needs besides the neighbour codes, shared by all maps of one shape:
-    the cost scale S = 2^k, D = ⌊√2·S⌋, the step table, the offset per heading, and the
-    octile table (empty when `table` is false)."""
+def _shape_tables(height: int, width: int, connectivity: int, small: bool) -> _Tables:
     # Exactness needs S > 2.5·N² with N ≥ the steps of any path or heuristic (module docstring).
     k = 2 * (width * height + width + height).bit_length() + 2
-    octile = octile_table(height, width, k, connectivity) if table else ([], 0)
-    rows = successor_rows(width, connectivity, k, 2 * width + 1 if table else 0)
-    return 1 << k, math.isqrt(2 << (2 * k)), rows, heading_offsets(width), octile
+    scale, diag = 1 << k, math.isqrt(2 << (2 * k))
+    # The small loop's floats: any g or f is at most (cells + width + height) diagonal steps.
+    small = small and (width * height + width + height + 1) * diag < _EXACT_FLOAT
+    rows = successor_rows(width, connectivity, k, 2 * width + 1 if small else 0)
+    if not small:
+        return _Tables(False, scale, diag, rows, heading_offsets(width), [], 0)
+    octile, centre = octile_table(height, width, k, connectivity)
+    return _Tables(True, scale, diag, rows, heading_offsets(width), octile, centre)

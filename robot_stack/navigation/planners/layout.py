@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -158,8 +159,9 @@ class PaddedGrid:
 
 
 # Step tables for `grid_graph.MapSearch`. A step is (flat offset, integer cost, dx, dy, heading)
-# in the arithmetic-heuristic form, or (flat offset, integer cost, octile-table offset, heading).
-Step = tuple[int, ...]
+# for the large-map loop, or (flat offset, float cost, octile-table offset, heading << 8) for
+# the small-map loop (which holds its exact integer costs as floats; see grid_graph).
+Step = tuple[Any, ...]  # one of the two forms above: each loop unpacks the form it asked for
 START = 8  # arrival "heading" of the start cell: every neighbour is a successor
 
 
@@ -169,14 +171,15 @@ def successor_rows(stride: int, connectivity: int, k: int, table_width: int) -> 
     (START for the start) whose neighbours are free as in `code` (`neighbour_codes`): legal
     steps only (target free, no corner cut), and only canonical successors in 8-connected mode.
 
-    Costs are scaled: 2^k per axis step, ⌊√2·2^k⌋ per diagonal. table_width: 0 for steps with
-    (dx, dy), else the row length of the `octile_table` whose offset dy·table_width + dx they carry.
+    Costs are scaled: 2^k per axis step, ⌊√2·2^k⌋ per diagonal. table_width: 0 for the
+    large-map form with (dx, dy), else the row length of the `octile_table` whose offset
+    dy·table_width + dx the small-map form carries.
     """
     scale = 1 << k
     diag = math.isqrt(2 << (2 * k))
     steps: list[Step] = [
         (dx + dy * stride, diag if dx and dy else scale, dx, dy, h) if not table_width
-        else (dx + dy * stride, diag if dx and dy else scale, dy * table_width + dx, h)
+        else (dx + dy * stride, float(diag if dx and dy else scale), dy * table_width + dx, h << 8)
         for h, (dx, dy) in enumerate(HEADINGS)]
     by_headings: dict[tuple[int, ...], tuple[Step, ...]] = {}
     rows: list[tuple[Step, ...]] = []
@@ -218,19 +221,20 @@ def _heading_rows(connectivity: int) -> tuple[tuple[int, ...], ...]:
 
 
 @lru_cache(maxsize=4)
-def octile_table(height: int, width: int, k: int, connectivity: int) -> tuple[list[int], int]:
-    """The heuristic as lookups, for maps small enough (a (2h+1)·(2w+1) list of ints).
+def octile_table(height: int, width: int, k: int, connectivity: int) -> tuple[list[float], int]:
+    """The heuristic as lookups, for maps small enough (a (2h+1)·(2w+1) list).
 
     Returns (table, centre): with p(x, y) = y·(2w+1) + x, the octile (8) or Manhattan (4)
     distance from cell c to goal t, scaled by 2^k (axis 2^k, diagonal ⌊√2·2^k⌋), is
-    table[p(c) − p(t) + centre]; a step's table offset is p(dx, dy) = dy·(2w+1) + dx.
+    table[p(c) − p(t) + centre]; a step's table offset is p(dx, dy) = dy·(2w+1) + dx. The
+    values are integers held as floats (exact: the caller keeps them below 2^53).
     """
     scale = 1 << k
     r = math.isqrt(2 << (2 * k)) - scale if connectivity == 8 else scale
     ay = np.abs(np.arange(-height, height + 1, dtype=np.int64))[:, None]
     ax = np.abs(np.arange(-width, width + 1, dtype=np.int64))[None, :]
     table = np.where(ax > ay, ax * scale + ay * r, ay * scale + ax * r)  # fits: k ≤ 36 here
-    return table.ravel().tolist(), height * (2 * width + 1) + width
+    return table.astype(np.float64).ravel().tolist(), height * (2 * width + 1) + width
 
 
 @lru_cache(maxsize=64)
