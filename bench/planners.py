@@ -15,7 +15,18 @@ step needs both orthogonal neighbours free), octile heuristic:
 - pathfinding: `AStarFinder(diagonal_movement=only_when_no_obstacle)` (octile by default) on a
   `Grid` built once per map (its per-query cleanup runs inside `find_path` and is timed).
 The costs must agree on every query to 1e-6 cells, or the script exits 1 and says where.
-Where each map has one query (the 30×30 set) a second comparison adds each peer's per-map
+
+Two protocols time every query of a set, each printed as its own rows:
+- interleaved: each query runs every peer once, one after another, so every call follows a
+  different implementation's call (or the map's set-up) and starts on caches that code left
+  cold: the time of an isolated query inside a program busy with other work.
+- batches of B (`--batch`, default 20): each peer runs B queries in a row (on B different maps
+  in the 30×30 set), then the next peer: the time per query of a stream of queries, as a
+  planner serving a training run or a fleet sees it, and as a planning benchmark runs one
+  implementation over a whole scenario set.
+In both, the peers' order cycles through every permutation (per query, or per batch), and
+their per-map structures are built in the order they run.
+Where each map has one query (the 30×30 set) a further comparison adds each peer's per-map
 set-up to its query time: one query on a map never seen before.
 Garbage collection is disabled inside each timed call (as `timeit` does) for all peers alike.
 Targets (issue 2): ≥5x faster than networkx at identical costs; sub-millisecond on 30x30.
@@ -130,46 +141,65 @@ PEERS = ("astar()", "GridGraph", "networkx", "pathfinding")
 OURS = PEERS[:2]
 
 
-def bench_set(name: str, queries: list[tuple[GridMap, Cell, Cell]], use_pf: bool) -> dict[str, object]:
+def build(peer: str, grid: GridMap) -> tuple[Callable[[Cell, Cell], float], float | None]:
+    """A peer's query function on `grid`, and the seconds its per-map set-up took (None: no set-up)."""
+    if peer == "GridGraph":
+        gg, dt = timed(lambda: GridGraph(grid, 8))
+        return (lambda a, b: gg.astar(a, b).cost), dt  # type: ignore[attr-defined]
+    if peer == "networkx":
+        g, dt = timed(lambda: nx_graph(grid))
+        return (lambda a, b: nx_query(g, a, b)), dt
+    if peer == "pathfinding":
+        pg, dt = timed(lambda: pf_grid(grid))
+        return (lambda a, b: pf_query(pg, a, b)), dt
+    return (lambda a, b: astar(grid, a, b, 8).cost), None  # astar() sets up inside the call
+
+
+def bench_set(name: str, queries: list[tuple[GridMap, Cell, Cell]], use_pf: bool,
+              batch: int) -> dict[str, object]:
+    """Time every peer on every query. batch = 1 (interleaved): each query runs every peer once,
+    one after another. batch = B: each peer runs B queries in a row, then the next peer."""
     times = {p: Timings() for p in PEERS}
     builds = {p: Timings() for p in PEERS[1:]}
-    mismatches: list[str] = []
-    last_map: GridMap | None = None
-    calls: dict[str, Callable[[Cell, Cell], float]] = {}
-    for i, (grid, s, t) in enumerate(queries):
-        if grid is not last_map:  # per-map structures are built once per map, untimed
-            gg, dt = timed(lambda grid=grid: GridGraph(grid, 8))
-            builds["GridGraph"].add(dt)
-            g, dt = timed(lambda grid=grid: nx_graph(grid))
-            builds["networkx"].add(dt)
-            calls = {"astar()": lambda a, b, grid=grid: astar(grid, a, b, 8).cost,
-                     "GridGraph": lambda a, b, gg=gg: gg.astar(a, b).cost,
-                     "networkx": lambda a, b, g=g: nx_query(g, a, b)}
-            if use_pf:
-                pg, dt = timed(lambda grid=grid: pf_grid(grid))
-                builds["pathfinding"].add(dt)
-                calls["pathfinding"] = lambda a, b, pg=pg: pf_query(pg, a, b)
-            last_map = grid
-        # Cycle through every order of the peers: a call runs on caches left cold by whatever
-        # ran before it (another peer's code, or building a map's structures), and what
-        # precedes whom, not only who goes first, should be the same for every implementation.
-        # (A plain rotation let GridGraph follow astar(), the same search, 3 times in 4.)
-        orders = list(itertools.permutations(calls))
-        names = orders[i % len(orders)]
-        costs: dict[str, float] = {}
+    costs: list[dict[str, float]] = [{} for _ in queries]
+    peers = [p for p in PEERS if use_pf or p != "pathfinding"]
+    # Cycle through every order of the peers: a call runs on caches left cold by whatever
+    # ran before it (another peer's code, or building a map's structures), and what
+    # precedes whom, not only who goes first, should be the same for every implementation.
+    # (A plain rotation let GridGraph follow astar(), the same search, 3 times in 4.)
+    orders = list(itertools.permutations(peers))
+    calls: dict[tuple[str, int], Callable[[Cell, Cell], float]] = {}
+    for c in range(0, len(queries), batch):
+        chunk = range(c, min(c + batch, len(queries)))
+        names = orders[c // batch % len(orders)]
+        # Per-map structures are built once per map, untimed, in the order the peers run
+        # (a fixed order would always leave the same peer's structures the coldest).
+        maps = {id(queries[i][0]): queries[i][0] for i in chunk}
+        calls = {key: fn for key, fn in calls.items() if key[1] in maps}  # drop finished maps
         for peer in names:
-            fn = calls[peer]
-            cost, dt = timed(lambda fn=fn, s=s, t=t: fn(s, t))
-            times[peer].add(dt)
-            costs[peer] = float(cost)  # type: ignore[arg-type]
-        ref = costs["astar()"]
-        for peer, c in costs.items():
-            same = (math.isinf(ref) and math.isinf(c)) or abs(c - ref) <= TOL
-            if not same:
-                mismatches.append(f"{name} query {i} {s}->{t}: {peer} cost {c} != astar() {ref}")
-    row: dict[str, object] = {"set": name, "queries": len(queries), "mismatches": mismatches,
+            for grid_id, grid in maps.items():
+                if (peer, grid_id) not in calls:
+                    calls[peer, grid_id], dt = build(peer, grid)
+                    if dt is not None:
+                        builds[peer].add(dt)
+        for peer in names:
+            for i in chunk:
+                grid, s, t = queries[i]
+                fn = calls[peer, id(grid)]
+                cost, dt = timed(lambda fn=fn, s=s, t=t: fn(s, t))
+                times[peer].add(dt)
+                costs[i][peer] = float(cost)  # type: ignore[arg-type]
+    mismatches: list[str] = []
+    for i, by_peer in enumerate(costs):
+        ref = by_peer["astar()"]
+        for peer, cost in by_peer.items():
+            if not ((math.isinf(ref) and math.isinf(cost)) or abs(cost - ref) <= TOL):
+                _, s, t = queries[i]
+                mismatches.append(f"{name} query {i} {s}->{t}: {peer} cost {cost} != astar() {ref}")
+    row: dict[str, object] = {"set": name, "protocol": "interleaved" if batch == 1 else f"batches of {batch}",
+                              "queries": len(queries), "mismatches": mismatches,
                               "build_median_us": {p: b.median() for p, b in builds.items() if b.us}}
-    if len(builds["networkx"].us) == len(queries):  # one query per map: set-up + query per map
+    if batch == 1 and len(builds["networkx"].us) == len(queries):  # one query per map: set-up + query
         fresh = {"astar()": times["astar()"].us}  # astar() pays its own set-up inside the call
         for peer in PEERS[1:]:
             if builds[peer].us:
@@ -218,14 +248,23 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="100 maps and a 256x256 map with 3 queries")
     ap.add_argument("--no-pathfinding", action="store_true",
                     help="skip the pathfinding package (slow on 512)")
+    ap.add_argument("--batch", type=int, default=20,
+                    help="queries each peer runs in a row in the batched protocol (0: interleaved only)")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     args = ap.parse_args()
+    if args.batch < 0:
+        ap.error(f"--batch must be >= 0, got {args.batch}")
     if args.quick:
         args.maps, args.large_size, args.large_queries = 100, 256, 3
     use_pf = not args.no_pathfinding
     big = large_queries(args.large_size, args.large_queries, args.seed)
-    rows = [bench_set("30x30/100", small_queries(args.maps, args.seed), use_pf),
-            bench_set(f"{args.large_size}x{args.large_size}/20%", big, use_pf)]
+    rows = []
+    for name, queries in (("30x30/100", small_queries(args.maps, args.seed)),
+                          (f"{args.large_size}x{args.large_size}/20%", big)):
+        rows.append(bench_set(name, queries, use_pf, 1))
+        batch = min(args.batch, len(queries) // 4)  # at least 4 batches: at least 4 peer orders
+        if batch > 1:
+            rows.append(bench_set(name, queries, use_pf, batch))
     env = {"python": platform.python_version(), "numpy": version("numpy"), "networkx": version("networkx"),
            "pathfinding": version("pathfinding"), "machine": platform.processor() or platform.machine()}
     failed = [m for r in rows for m in r["mismatches"]]  # type: ignore[attr-defined]
@@ -234,19 +273,21 @@ def main() -> int:
     else:
         print("A* per query, 8-connected, octile, no corner cutting; "
               + ", ".join(f"{k} {v}" for k, v in env.items()))
-        head = (f"{'map set':<16}{'queries':>8}  {'implementation':<14}{'median µs':>12}{'p99 µs':>12}"
-                f"{'networkx/this':>15}{'pathfinding/this':>18}")
+        head = (f"{'map set':<13}{'queries':>8}  {'protocol':<16}{'implementation':<14}{'median µs':>11}"
+                f"{'p99 µs':>11}{'networkx/this':>15}{'pathfinding/this':>18}")
         print(head)
         print("-" * len(head))
         for r in rows:
             for j, peer in enumerate(p for p in PEERS if f"{p}_median_us" in r):
-                label = (str(r["set"]), str(r["queries"])) if j == 0 else ("", "")
+                label = (str(r["set"]), str(r["queries"]), str(r["protocol"])) if j == 0 else ("", "", "")
                 ratios = [r.get(f"{peer}_vs_{other}") for other in ("networkx", "pathfinding")]
                 cells = "".join(f"{'' if x is None else f'{x:.1f}x':>{wd}}" for x, wd in zip(ratios, (15, 18),
                                                                                             strict=True))
-                print(f"{label[0]:<16}{label[1]:>8}  {peer:<14}{r[f'{peer}_median_us']:>12.1f}"
-                      f"{r[f'{peer}_p99_us']:>12.1f}{cells}")
+                print(f"{label[0]:<13}{label[1]:>8}  {label[2]:<16}{peer:<14}{r[f'{peer}_median_us']:>11.1f}"
+                      f"{r[f'{peer}_p99_us']:>11.1f}{cells}")
         for r in rows:
+            if r["protocol"] != "interleaved":
+                continue
             built: dict[str, float] = r["build_median_us"]  # type: ignore[assignment]
             print(f"per-map set-up, untimed above ({r['set']}, median µs): "
                   + ", ".join(f"{p} {v:.0f}" for p, v in built.items()))
