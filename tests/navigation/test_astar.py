@@ -185,7 +185,8 @@ def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
             assert got.cost == pytest.approx(ref.cost, abs=1e-9)
             assert assert_valid_path(grid, got.path, start, goal, 8) == pytest.approx(got.cost, abs=1e-9)
     assert graph._search._small  # 130×130 still runs the small-map (float) loop
-    g, arrive = _POOL[130 * 130, True]  # arrival headings are written before they are read
+    g, arrive = _POOL[130 * (2 * 130 - 1), True]  # rows of 2·width − 1 cells; headings are
+    # written before they are read, so only closed flags must be gone
     assert set(g) == {INF}
     assert max(arrive) < _SHUT  # no closed flags left
 
@@ -215,6 +216,6 @@ def test_both_search_loops_match_dijkstra_on_shared_work_arrays(monkeypatch: pyt
                     assert walked == pytest.approx(got.cost, abs=1e-9)
             small = table_entries > 0
             assert graph._search._small == small
-            g, arrive = _POOL[occ.size, small]
+            g, arrive = _POOL[occ.shape[0] * graph._search._tables.stride, small]
             assert set(g) == ({INF} if small else {_FAR})
             assert not any(a & 16 for a in arrive) if not small else max(arrive) < _SHUT  # none closed

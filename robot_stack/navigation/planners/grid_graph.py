@@ -36,7 +36,10 @@ Two loops run that search; they differ in how numbers are held, not in what they
   specialises (an unreached cell's g is `inf`, a one-word float, where the integer loop needs a
   many-digit sentinel that deoptimises every comparison). The arrival headings are a list of
   `heading << 8` (a step-table row index, no shift per expansion) plus `_SHUT` once closed.
-  About 10 % faster per 30×30 query than the integer loop (17.1 against 19.4 µs warm).
+  Its cells are indexed y·W + x with W = 2·width − 1 (`layout.wide_stride`): then cell i − goal
+  t identifies (dx, dy), so the octile table is indexed by i − t directly and a step's table
+  offset is its flat offset (no per-expansion index arithmetic). Together ~20 % faster per
+  30×30 query than the integer loop (15.7 against 19.4 µs warm), same expansions and paths.
 - Larger maps (`_search_large`): Python ints, a bytearray of headings, the heuristic computed
   from |dx|, |dy| (a lookup table would be too big).
 
@@ -64,6 +67,8 @@ from robot_stack.navigation.planners.layout import (
     neighbour_codes,
     octile_table,
     successor_rows,
+    wide_stride,
+    widen,
 )
 from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_connectivity, check_endpoint
 
@@ -92,16 +97,20 @@ class MapSearch:
         self.width, self.height, self.occupied = width, height, occupied
         self.size = width * height
         self._codes = neighbour_codes(occupied, height, width)
-        self._small = (2 * height + 1) * (2 * width + 1) <= _TABLE_ENTRIES
-        self._tables = _shape_tables(height, width, connectivity, self._small)
+        small = (2 * height - 1) * wide_stride(width) <= _TABLE_ENTRIES
+        self._tables = _shape_tables(height, width, connectivity, small)
         self._small = self._tables.small  # False where floats would not be exact
+        if self._small:  # the small-map loop indexes cells y·W + x (layout.wide_stride)
+            self._codes = widen(self._codes, height, width)
 
     def search(self, start: Cell, goal: Cell) -> PlanResult:
         """A* from `start` to `goal`, both in-map free cells (the caller checks). Blocking, pure CPU."""
         return (self._search_small if self._small else self._search_large)(start, goal)
 
     def _search_small(self, start: Cell, goal: Cell) -> PlanResult:
-        w, n, tb = self.width, self.size, self._tables
+        tb = self._tables
+        w = tb.stride  # W = 2·width − 1: cell i − cell t gives (dx, dy), the octile-table index
+        n = self.height * w
         (sx, sy), (gx, gy) = start, goal
         s, t = sy * w + sx, gy * w + gx
         # Work arrays come clean from a pool shared by all maps of this size (taking them out
@@ -113,9 +122,8 @@ class MapSearch:
         arrive: list[int]
         g, arrive = work if work is not None else ([INF] * n, [0] * n)  # type: ignore[assignment]
         rows, codes, table, shut = tb.rows, self._codes, tb.octile, _SHUT
-        w1 = w + 1
-        c0 = tb.centre - (t + t // w * w1)  # table[i + i // w * w1 + c0] = h(i)
-        lim = table[s + s // w * w1 + c0]  # the current minimum f
+        c0 = tb.centre - t  # table[i + c0] = h(i)
+        lim = table[s + c0]  # the current minimum f
         g[s] = 0.0
         arrive[s] = START << 8
         # The open list: one LIFO list of cells per f value, and a heap of those f values.
@@ -135,16 +143,15 @@ class MapSearch:
                 if i == t:
                     break
                 gi = g[i]
-                base = i + i // w * w1 + c0
                 tie = -1  # the last successor with f = lim: expanded next, as if pushed and popped
-                for off, cost, dh, k in rows[a + codes[i]]:
+                for off, cost, k in rows[a + codes[i]]:
                     j = i + off
                     ng = gi + cost
                     # No closed check needed: a closed cell already holds its optimal g (and heading).
                     if ng < g[j]:
                         g[j] = ng
                         arrive[j] = k  # also the parent link: j came from j - offset(k)
-                        f = ng + table[base + dh]
+                        f = ng + table[j + c0]
                         if f == lim:  # f ≥ lim always (consistent heuristic): a tie
                             if tie >= 0:
                                 push(tie)
@@ -326,6 +333,7 @@ class _Tables(NamedTuple):
     small: bool  # the small-map loop (floats) runs: the octile table fits and floats are exact
     scale: int  # S = 2^k, the cost of an axis step
     diag: int  # D = ⌊√2·S⌋, of a diagonal step
+    stride: int  # cells are indexed y·stride + x: the width, or `wide_stride` in the small loop
     rows: list[tuple[Step, ...]]  # the step table, in the form of the loop that runs
     back: list[int]  # flat offset of a step along each heading
     octile: list[float]  # the small-map loop: the heuristic table (else empty) ...
@@ -339,8 +347,9 @@ def _shape_tables(height: int, width: int, connectivity: int, small: bool) -> _T
     scale, diag = 1 << k, math.isqrt(2 << (2 * k))
     # The small loop's floats: any g or f is at most (cells + width + height) diagonal steps.
     small = small and (width * height + width + height + 1) * diag < _EXACT_FLOAT
-    rows = successor_rows(width, connectivity, k, 2 * width + 1 if small else 0)
+    stride = wide_stride(width) if small else width
+    rows = successor_rows(stride, connectivity, k, small)
     if not small:
-        return _Tables(False, scale, diag, rows, heading_offsets(width), [], 0)
+        return _Tables(False, scale, diag, stride, rows, heading_offsets(stride), [], 0)
     octile, centre = octile_table(height, width, k, connectivity)
-    return _Tables(True, scale, diag, rows, heading_offsets(width), octile, centre)
+    return _Tables(True, scale, diag, stride, rows, heading_offsets(stride), octile, centre)

@@ -159,27 +159,27 @@ class PaddedGrid:
 
 
 # Step tables for `grid_graph.MapSearch`. A step is (flat offset, integer cost, dx, dy, heading)
-# for the large-map loop, or (flat offset, float cost, octile-table offset, heading << 8) for
-# the small-map loop (which holds its exact integer costs as floats; see grid_graph).
+# for the large-map loop, or (flat offset, float cost, heading << 8) for the small-map loop
+# (which holds its exact integer costs as floats, and whose octile table is laid out with the
+# cells' own stride, so that a step's table offset is its flat offset; see grid_graph).
 Step = tuple[Any, ...]  # one of the two forms above: each loop unpacks the form it asked for
 START = 8  # arrival "heading" of the start cell: every neighbour is a successor
 
 
 @lru_cache(maxsize=32)
-def successor_rows(stride: int, connectivity: int, k: int, table_width: int) -> list[tuple[Step, ...]]:
+def successor_rows(stride: int, connectivity: int, k: int, small: bool) -> list[tuple[Step, ...]]:
     """rows[arrival << 8 | code]: the steps to take from a cell entered along heading `arrival`
     (START for the start) whose neighbours are free as in `code` (`neighbour_codes`): legal
     steps only (target free, no corner cut), and only canonical successors in 8-connected mode.
 
-    Costs are scaled: 2^k per axis step, ⌊√2·2^k⌋ per diagonal. table_width: 0 for the
-    large-map form with (dx, dy), else the row length of the `octile_table` whose offset
-    dy·table_width + dx the small-map form carries.
+    Costs are scaled: 2^k per axis step, ⌊√2·2^k⌋ per diagonal. small: the small-map loop's
+    form, else the large-map loop's.
     """
     scale = 1 << k
     diag = math.isqrt(2 << (2 * k))
     steps: list[Step] = [
-        (dx + dy * stride, diag if dx and dy else scale, dx, dy, h) if not table_width
-        else (dx + dy * stride, float(diag if dx and dy else scale), dy * table_width + dx, h << 8)
+        (dx + dy * stride, float(diag if dx and dy else scale), h << 8) if small
+        else (dx + dy * stride, diag if dx and dy else scale, dx, dy, h)
         for h, (dx, dy) in enumerate(HEADINGS)]
     by_headings: dict[tuple[int, ...], tuple[Step, ...]] = {}
     rows: list[tuple[Step, ...]] = []
@@ -220,21 +220,33 @@ def _heading_rows(connectivity: int) -> tuple[tuple[int, ...], ...]:
     return tuple(out)
 
 
+def wide_stride(width: int) -> int:
+    """The small-map loop's row stride: with cells at y·W + x, a difference of two cell indices
+    gives their (dx, dy) uniquely, so the octile table is indexed by it directly."""
+    return 2 * width - 1
+
+
+def widen(codes: bytes, height: int, width: int) -> bytes:
+    """`neighbour_codes` (rows of `width`) laid out with rows of `wide_stride(width)`; the
+    padding cells are 0 and never read (no code has a bit set towards them)."""
+    # A bytes join, not numpy: a few µs on small maps, and no numpy call left cold by other work.
+    return bytes(wide_stride(width) - width).join([codes[y:y + width] for y in range(0, len(codes), width)])
+
+
 @lru_cache(maxsize=4)
 def octile_table(height: int, width: int, k: int, connectivity: int) -> tuple[list[float], int]:
-    """The heuristic as lookups, for maps small enough (a (2h+1)·(2w+1) list).
+    """The heuristic as lookups for the small-map loop: a (2h−1) × W list, W = `wide_stride`.
 
-    Returns (table, centre): with p(x, y) = y·(2w+1) + x, the octile (8) or Manhattan (4)
-    distance from cell c to goal t, scaled by 2^k (axis 2^k, diagonal ⌊√2·2^k⌋), is
-    table[p(c) − p(t) + centre]; a step's table offset is p(dx, dy) = dy·(2w+1) + dx. The
-    values are integers held as floats (exact: the caller keeps them below 2^53).
+    Returns (table, centre): for cells c, t indexed y·W + x, the octile (8) or Manhattan (4)
+    distance from c to t, scaled by 2^k (axis 2^k, diagonal ⌊√2·2^k⌋), is table[c − t + centre].
+    The values are integers held as floats (exact: the caller keeps them below 2^53).
     """
     scale = 1 << k
     r = math.isqrt(2 << (2 * k)) - scale if connectivity == 8 else scale
-    ay = np.abs(np.arange(-height, height + 1, dtype=np.int64))[:, None]
-    ax = np.abs(np.arange(-width, width + 1, dtype=np.int64))[None, :]
+    ay = np.abs(np.arange(-(height - 1), height, dtype=np.int64))[:, None]
+    ax = np.abs(np.arange(-(width - 1), width, dtype=np.int64))[None, :]
     table = np.where(ax > ay, ax * scale + ay * r, ay * scale + ax * r)  # fits: k ≤ 36 here
-    return table.astype(np.float64).ravel().tolist(), height * (2 * width + 1) + width
+    return table.astype(np.float64).ravel().tolist(), (height - 1) * wide_stride(width) + width - 1
 
 
 @lru_cache(maxsize=64)
