@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from robot_stack.errors import UserInputError
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners import GridGraph, astar, dijkstra, geodesic_distance
-from robot_stack.navigation.planners.grid_graph import _FAR, _POOL, _SHUT, INF
+from robot_stack.navigation.planners.grid_graph import _FAR, _POOL, INF
 
 from .strategies import grid_with_endpoints
 
@@ -185,10 +185,9 @@ def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
             assert got.cost == pytest.approx(ref.cost, abs=1e-9)
             assert assert_valid_path(grid, got.path, start, goal, 8) == pytest.approx(got.cost, abs=1e-9)
     assert graph._search._small  # 130×130 still runs the small-map (float) loop
-    g, arrive = _POOL[130 * (2 * 130 - 1), True]  # rows of 2·width − 1 cells; headings are
-    # written before they are read, so only closed flags must be gone
+    g, _ = _POOL[130 * (2 * 130 - 1), True]  # rows of 2·width − 1 cells; arrival headings are
+    # written before they are read, so only g must come back clean (no closed or open cells)
     assert set(g) == {INF}
-    assert max(arrive) < _SHUT  # no closed flags left
 
 
 @pytest.mark.parametrize("conn", [4, 8])
@@ -218,4 +217,4 @@ def test_both_search_loops_match_dijkstra_on_shared_work_arrays(monkeypatch: pyt
             assert graph._search._small == small
             g, arrive = _POOL[occ.shape[0] * graph._search._tables.stride, small]
             assert set(g) == ({INF} if small else {_FAR})
-            assert not any(a & 16 for a in arrive) if not small else max(arrive) < _SHUT  # none closed
+            assert small or not any(a & 16 for a in arrive)  # no closed flags (the small loop's are in g)

@@ -34,8 +34,10 @@ Two loops run that search; they differ in how numbers are held, not in what they
   stays below 2^53 there (checked per map shape), where float sums of integers are exact, so
   nothing is rounded; float arithmetic and comparisons are the ones CPython's interpreter
   specialises (an unreached cell's g is `inf`, a one-word float, where the integer loop needs a
-  many-digit sentinel that deoptimises every comparison). The arrival headings are a list of
-  `heading << 8` (a step-table row index, no shift per expansion) plus `_SHUT` once closed.
+  many-digit sentinel that deoptimises every comparison). A closed cell's g is −1 (`_SHUT`),
+  so closing it and testing for it are one store and one comparison, and only g needs a reset
+  after the query. The arrival headings are a list of `heading << 8` (the step-table row
+  offset, no shift per expansion). The path is walked back from them, counting diagonals.
   Its cells are indexed y·W + x with W = 2·width − 1 (`layout.wide_stride`): then cell i − goal
   t identifies (dx, dy), so the octile table is indexed by i − t directly and a step's table
   offset is its flat offset (no per-expansion index arithmetic). Together ~20 % faster per
@@ -61,6 +63,7 @@ from typing import NamedTuple
 
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners.layout import (
+    HEADINGS,
     START,
     Step,
     heading_offsets,
@@ -74,7 +77,7 @@ from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_conn
 
 INF = float("inf")
 _CLOSED = 16  # the large-map loop: closed flag in a cell's arrival-heading byte (headings 0–8)
-_SHUT = 1 << 12  # the small-map loop: added to a closed cell's heading << 8 (at most 8 << 8)
+_SHUT = -1.0  # the small-map loop: g of a closed cell (below any cost)
 _FAR = 1 << 256  # the large-map loop: g of an unreached cell, above any integer path cost
 _POOL: dict[tuple[int, bool], tuple[list[int] | list[float], list[int] | bytearray]] = {}
 _POOL_SIZES = 4  # clean work arrays (g, arrival) for this many (cells, small-loop) keys
@@ -136,19 +139,18 @@ class MapSearch:
         expand = order.append
         i = s
         while True:
-            a = arrive[i]
-            if a < shut:  # else a stale entry: i was reached more cheaply since it was pushed
-                arrive[i] = a + shut
+            gi = g[i]
+            if gi >= 0.0:  # else closed: a stale entry, i was reached more cheaply since it was pushed
+                g[i] = shut  # closed: below any cost, so no successor test below ever reopens it
                 expand(i)
                 if i == t:
                     break
-                gi = g[i]
+                a = arrive[i]
                 tie = -1  # the last successor with f = lim: expanded next, as if pushed and popped
                 for off, cost, k in rows[a + codes[i]]:
                     j = i + off
                     ng = gi + cost
-                    # No closed check needed: a closed cell already holds its optimal g (and heading).
-                    if ng < g[j]:
+                    if ng < g[j]:  # never true for a closed cell (g = shut < 0)
                         g[j] = ng
                         arrive[j] = k  # also the parent link: j came from j - offset(k)
                         f = ng + table[j + c0]
@@ -176,18 +178,25 @@ class MapSearch:
             else:
                 break
         if i == t:
-            back, path = tb.back, []
+            # Walk the arrival headings back to the start, counting diagonals for the cost.
+            back, path, x, y, diagonals = tb.back_steps, [], gx, gy, 0
             while i != s:
-                path.append((i % w, i // w))
-                i -= back[(arrive[i] - shut) >> 8]  # the arrival heading is the parent link
+                path.append((x, y))
+                off, dx, dy, diagonal = back[arrive[i]]
+                i -= off
+                x -= dx
+                y -= dy
+                diagonals += diagonal
             path.append(start)
             path.reverse()
-            result = self._found(path, int(g[t]), len(order))
+            steps = len(path) - 1
+            result = PlanResult(True, path, (steps - diagonals) + diagonals * SQRT2, len(order))
         else:
             result = PlanResult(False, [], INF, len(order))
-        for i in order:  # every cell with a g was expanded or is still open: reset exactly those
+        # Every cell with a g was expanded or is still open: reset exactly those. The arrival
+        # headings need no reset: a cell's is written when it is reached, before it is read.
+        for i in order:
             g[i] = INF
-            arrive[i] = 0
         for level in (stack, *buckets.values()):
             for i in level:
                 g[i] = INF
@@ -335,7 +344,9 @@ class _Tables(NamedTuple):
     diag: int  # D = ⌊√2·S⌋, of a diagonal step
     stride: int  # cells are indexed y·stride + x: the width, or `wide_stride` in the small loop
     rows: list[tuple[Step, ...]]  # the step table, in the form of the loop that runs
-    back: list[int]  # flat offset of a step along each heading
+    back: list[int]  # the large loop: flat offset of a step along each heading
+    back_steps: dict[int, tuple[int, int, int, int]]  # the small loop: heading << 8 to the
+    # step's (flat offset, dx, dy, 1 if diagonal)
     octile: list[float]  # the small-map loop: the heuristic table (else empty) ...
     centre: int  # ... and its centre
 
@@ -350,6 +361,8 @@ def _shape_tables(height: int, width: int, connectivity: int, small: bool) -> _T
     stride = wide_stride(width) if small else width
     rows = successor_rows(stride, connectivity, k, small)
     if not small:
-        return _Tables(False, scale, diag, stride, rows, heading_offsets(stride), [], 0)
+        return _Tables(False, scale, diag, stride, rows, heading_offsets(stride), {}, [], 0)
     octile, centre = octile_table(height, width, k, connectivity)
-    return _Tables(True, scale, diag, stride, rows, heading_offsets(stride), octile, centre)
+    back_steps = {h << 8: (dx + dy * stride, dx, dy, int(bool(dx and dy)))
+                  for h, (dx, dy) in enumerate(HEADINGS)}
+    return _Tables(True, scale, diag, stride, rows, [], back_steps, octile, centre)
