@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from robot_stack.errors import UserInputError
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners import GridGraph, astar, dijkstra, geodesic_distance
-from robot_stack.navigation.planners.grid_graph import _FAR, _POOL, INF
+from robot_stack.navigation.planners.grid_graph import _EXACT_FLOAT, _FAR, _LARGE_POOL, _SMALL_POOL
 
 from .strategies import grid_with_endpoints
 
@@ -170,7 +170,7 @@ def test_geodesic_field_equals_dijkstra_from_every_cell() -> None:
         assert math.isinf(with_movers[0, 0])
 
 
-def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
+def test_grid_graph_reuses_work_arrays_on_large_maps() -> None:
     rng = np.random.default_rng(4)
     grid = GridMap(rng.random((130, 130)) < 0.2)  # above the size where neighbour codes use numpy
     graph = GridGraph(grid, 8)
@@ -185,9 +185,27 @@ def test_grid_graph_reuses_clean_work_arrays_on_large_maps() -> None:
             assert got.cost == pytest.approx(ref.cost, abs=1e-9)
             assert assert_valid_path(grid, got.path, start, goal, 8) == pytest.approx(got.cost, abs=1e-9)
     assert graph._search._small  # 130×130 still runs the small-map (float) loop
-    g, _ = _POOL[130 * (2 * 130 - 1), True]  # rows of 2·width − 1 cells; arrival headings are
-    # written before they are read, so only g must come back clean (no closed or open cells)
-    assert set(g) == {INF}
+    g, _, base = _SMALL_POOL[130 * (2 * 130 - 1)]  # rows of 2·width − 1 cells
+    # Nothing below the last query's closed marker: the next query's base lies further below,
+    # so everything left here reads as unreached to it.
+    assert min(g) == base - 1.0
+
+
+def test_small_loop_starts_afresh_when_its_base_would_leave_the_exact_float_range() -> None:
+    rng = np.random.default_rng(5)
+    grid = GridMap(rng.random((12, 12)) < 0.2)
+    graph = GridGraph(grid, 8)
+    free = [(int(x), int(y)) for y, x in np.argwhere(~grid.occupied)]
+    start, goal = free[0], free[-1]
+    ref = dijkstra(grid, start, goal, 8)
+    assert graph.astar(start, goal).cost == pytest.approx(ref.cost, abs=1e-9)
+    n = 12 * (2 * 12 - 1)
+    g, arrive, _ = _SMALL_POOL.pop(n)
+    _SMALL_POOL[n] = (g, arrive, -_EXACT_FLOAT + graph._search._tables.span)  # one query short of the floor
+    got = graph.astar(start, goal)
+    assert got.cost == pytest.approx(ref.cost, abs=1e-9)
+    assert _SMALL_POOL[n][0] is not g  # new arrays ...
+    assert _SMALL_POOL[n][2] > 0  # ... with the base back at the top
 
 
 @pytest.mark.parametrize("conn", [4, 8])
@@ -199,7 +217,8 @@ def test_both_search_loops_match_dijkstra_on_shared_work_arrays(monkeypatch: pyt
     for table_entries in (0, 1 << 30):  # 0: the arithmetic-heuristic loop of large maps
         monkeypatch.setattr(grid_graph, "_TABLE_ENTRIES", table_entries)
         for _ in range(6):
-            # few sizes, so that maps share pooled work arrays that must come back clean
+            # few sizes, so that maps share pooled work arrays (later queries must not see
+            # earlier ones' values)
             occ = rng.random((int(rng.integers(5, 8)), 9)) < 0.3
             grid = GridMap(occ)
             graph = GridGraph(grid, conn)
@@ -215,6 +234,7 @@ def test_both_search_loops_match_dijkstra_on_shared_work_arrays(monkeypatch: pyt
                     assert walked == pytest.approx(got.cost, abs=1e-9)
             small = table_entries > 0
             assert graph._search._small == small
-            g, arrive = _POOL[occ.shape[0] * graph._search._tables.stride, small]
-            assert set(g) == ({INF} if small else {_FAR})
-            assert small or not any(a & 16 for a in arrive)  # no closed flags (the small loop's are in g)
+            if not small:  # the large loop resets its arrays after each query
+                g, arrive = _LARGE_POOL[occ.size]
+                assert set(g) == {_FAR}
+                assert not any(a & 16 for a in arrive)  # no closed flags left

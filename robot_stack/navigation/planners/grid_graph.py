@@ -34,14 +34,16 @@ Two loops run that search; they differ in how numbers are held, not in what they
   stays below 2^53 there (checked per map shape), where float sums of integers are exact, so
   nothing is rounded; float arithmetic and comparisons are the ones CPython's interpreter
   specialises (an unreached cell's g is `inf`, a one-word float, where the integer loop needs a
-  many-digit sentinel that deoptimises every comparison). A closed cell's g is −1 (`_SHUT`),
-  so closing it and testing for it are one store and one comparison, and only g needs a reset
-  after the query. The arrival headings are a list of `heading << 8` (the step-table row
-  offset, no shift per expansion). The path is walked back from them, counting diagonals.
-  Its cells are indexed y·W + x with W = 2·width − 1 (`layout.wide_stride`): then cell i − goal
-  t identifies (dx, dy), so the octile table is indexed by i − t directly and a step's table
-  offset is its flat offset (no per-expansion index arithmetic). Together ~20 % faster per
-  30×30 query than the integer loop (15.7 against 19.4 µs warm), same expansions and paths.
+  many-digit sentinel that deoptimises every comparison). Each query offsets all its g and f
+  by a base below every value the pooled work arrays hold from earlier queries, so those read
+  as unreached and the arrays are never reset; a closed cell's g is base − 1, so closing a
+  cell and testing for it are one store and one comparison. The arrival headings are a list
+  of `heading << 8` (the step-table row offset, no shift per expansion); the path is walked
+  back from them, counting diagonals. Cells are indexed y·W + x with W = 2·width − 1
+  (`layout.wide_stride`): then cell i − goal t identifies (dx, dy), so the octile table is
+  indexed by i − t directly and a step's table offset is its flat offset (no index
+  arithmetic per expansion). Together ~30 % faster per 30×30 query than the integer loop,
+  with the same expansions and paths.
 - Larger maps (`_search_large`): Python ints, a bytearray of headings, the heuristic computed
   from |dx|, |dy| (a lookup table would be too big).
 
@@ -59,7 +61,7 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 from heapq import heappop, heappush
-from typing import NamedTuple
+from typing import NamedTuple, TypeVar
 
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.planners.layout import (
@@ -77,13 +79,15 @@ from robot_stack.navigation.planners.result import SQRT2, PlanResult, check_conn
 
 INF = float("inf")
 _CLOSED = 16  # the large-map loop: closed flag in a cell's arrival-heading byte (headings 0–8)
-_SHUT = -1.0  # the small-map loop: g of a closed cell (below any cost)
 _FAR = 1 << 256  # the large-map loop: g of an unreached cell, above any integer path cost
-_POOL: dict[tuple[int, bool], tuple[list[int] | list[float], list[int] | bytearray]] = {}
-_POOL_SIZES = 4  # clean work arrays (g, arrival) for this many (cells, small-loop) keys
+# Work arrays by map size (cells): the small loop's (g, arrival, base), the large loop's (g, arrival).
+_SMALL_POOL: dict[int, tuple[list[float], list[int], float]] = {}
+_LARGE_POOL: dict[int, tuple[list[int], bytearray]] = {}
+_POOL_SIZES = 4  # sizes kept per pool
+_W = TypeVar("_W")
 _POOL_MAX_CELLS = 1 << 22  # larger maps' work arrays are not kept (~40 MB)
 _TABLE_ENTRIES = 1 << 17  # up to this octile-table size (about 180×180 maps), the small-map loop
-_EXACT_FLOAT = 1 << 53  # integers below this add and compare exactly as floats
+_EXACT_FLOAT = float(1 << 53)  # integers below this in magnitude add and compare exactly as floats
 
 
 class MapSearch:
@@ -116,18 +120,22 @@ class MapSearch:
         n = self.height * w
         (sx, sy), (gx, gy) = start, goal
         s, t = sy * w + sx, gy * w + gx
-        # Work arrays come clean from a pool shared by all maps of this size (taking them out
-        # makes them this thread's): no n-element arrays to allocate, fill and free per query,
-        # also for one-shot `astar()` calls on maps never seen before. On an exception they
-        # are dropped: which cells the search touched is unknown.
-        work = _POOL.pop((n, True), None)
-        g: list[float]
-        arrive: list[int]
-        g, arrive = work if work is not None else ([INF] * n, [0] * n)  # type: ignore[assignment]
-        rows, codes, table, shut = tb.rows, self._codes, tb.octile, _SHUT
+        # Work arrays come from a pool shared by all maps of this size (taking them out makes
+        # them this thread's): no n-element arrays to allocate, fill and free per query, also
+        # for one-shot `astar()` calls on maps never seen before. They are never reset: every
+        # g of a query is offset by a base below everything the arrays hold from earlier
+        # queries (which thereby read as unreached), and the base drops by more than a query's
+        # span each time (see `_Tables.span`). On an exception they are dropped.
+        work = _SMALL_POOL.pop(n, None)
+        if work is not None and work[2] - tb.span - 2.0 > -_EXACT_FLOAT:
+            g, arrive, base = work
+            base -= tb.span + 2.0
+        else:  # new arrays, or the base would leave the exact range: start afresh at the top
+            g, arrive, base = [INF] * n, [0] * n, _EXACT_FLOAT - 1.0 - tb.span
+        rows, codes, table, shut = tb.rows, self._codes, tb.octile, base - 1.0
         c0 = tb.centre - t  # table[i + c0] = h(i)
-        lim = table[s + c0]  # the current minimum f
-        g[s] = 0.0
+        lim = base + table[s + c0]  # the current minimum f
+        g[s] = base
         arrive[s] = START << 8
         # The open list: one LIFO list of cells per f value, and a heap of those f values.
         # The list of the current minimum f (`stack`) is drained first.
@@ -135,14 +143,13 @@ class MapSearch:
         push, pop = stack.append, stack.pop
         buckets: dict[float, list[int]] = {}
         levels: list[float] = []
-        order: list[int] = []  # the cells expanded
-        expand = order.append
+        expanded = 0
         i = s
         while True:
             gi = g[i]
-            if gi >= 0.0:  # else closed: a stale entry, i was reached more cheaply since it was pushed
-                g[i] = shut  # closed: below any cost, so no successor test below ever reopens it
-                expand(i)
+            if gi > shut:  # else closed: a stale entry, i was reached more cheaply since it was pushed
+                g[i] = shut  # closed: below any g of this query, so no successor test reopens it
+                expanded += 1
                 if i == t:
                     break
                 a = arrive[i]
@@ -150,7 +157,7 @@ class MapSearch:
                 for off, cost, k in rows[a + codes[i]]:
                     j = i + off
                     ng = gi + cost
-                    if ng < g[j]:  # never true for a closed cell (g = shut < 0)
+                    if ng < g[j]:  # always for a cell unreached in this query, never for a closed one
                         g[j] = ng
                         arrive[j] = k  # also the parent link: j came from j - offset(k)
                         f = ng + table[j + c0]
@@ -190,17 +197,10 @@ class MapSearch:
             path.append(start)
             path.reverse()
             steps = len(path) - 1
-            result = PlanResult(True, path, (steps - diagonals) + diagonals * SQRT2, len(order))
+            result = PlanResult(True, path, (steps - diagonals) + diagonals * SQRT2, expanded)
         else:
-            result = PlanResult(False, [], INF, len(order))
-        # Every cell with a g was expanded or is still open: reset exactly those. The arrival
-        # headings need no reset: a cell's is written when it is reached, before it is read.
-        for i in order:
-            g[i] = INF
-        for level in (stack, *buckets.values()):
-            for i in level:
-                g[i] = INF
-        _give_back((n, True), (g, arrive))
+            result = PlanResult(False, [], INF, expanded)
+        _give_back(_SMALL_POOL, n, (g, arrive, base))
         return result
 
     def _found(self, path: list[Cell], cost: int, expanded: int) -> PlanResult:
@@ -215,10 +215,8 @@ class MapSearch:
     def _search_large(self, start: Cell, goal: Cell) -> PlanResult:
         w, n, tb = self.width, self.size, self._tables
         s, t = start[1] * w + start[0], goal[1] * w + goal[0]
-        work = _POOL.pop((n, False), None)  # as in _search_small
-        g: list[int]
-        arrive: bytearray
-        g, arrive = work if work is not None else ([_FAR] * n, bytearray(n))  # type: ignore[assignment]
+        work = _LARGE_POOL.pop(n, None)  # as in _search_small, but reset after each query
+        g, arrive = work if work is not None else ([_FAR] * n, bytearray(n))
         rows, codes, done = tb.rows, self._codes, _CLOSED
         S, R = tb.scale, tb.diag - tb.scale
         gy, gx = divmod(t, w)
@@ -291,19 +289,19 @@ class MapSearch:
         for level in (stack, *buckets.values()):
             for i in level:
                 g[i] = _FAR
-        _give_back((n, False), (g, arrive))
+        _give_back(_LARGE_POOL, n, (g, arrive))
         return result
 
 
-def _give_back(key: tuple[int, bool], work: tuple[list[int] | list[float], list[int] | bytearray]) -> None:
-    """Return clean work arrays to the pool, dropping the key pooled longest ago if it is full."""
-    if key[0] > _POOL_MAX_CELLS:
+def _give_back(pool: dict[int, _W], n: int, work: _W) -> None:
+    """Return work arrays to `pool`, dropping the size pooled longest ago if it is full."""
+    if n > _POOL_MAX_CELLS:
         return
-    if key not in _POOL and len(_POOL) >= _POOL_SIZES:
-        keys = list(_POOL)  # a snapshot: iterating the dict itself could race another thread
-        if keys:
-            _POOL.pop(keys[0], None)
-    _POOL[key] = work
+    if n not in pool and len(pool) >= _POOL_SIZES:
+        sizes = list(pool)  # a snapshot: iterating the dict itself could race another thread
+        if sizes:
+            pool.pop(sizes[0], None)
+    pool[n] = work
 
 
 class GridGraph:
@@ -349,6 +347,7 @@ class _Tables(NamedTuple):
     # step's (flat offset, dx, dy, 1 if diagonal)
     octile: list[float]  # the small-map loop: the heuristic table (else empty) ...
     centre: int  # ... and its centre
+    span: float  # the small-map loop: above any g or f of a query (before its base offset)
 
 
 @lru_cache(maxsize=16)
@@ -357,12 +356,15 @@ def _shape_tables(height: int, width: int, connectivity: int, small: bool) -> _T
     k = 2 * (width * height + width + height).bit_length() + 2
     scale, diag = 1 << k, math.isqrt(2 << (2 * k))
     # The small loop's floats: any g or f is at most (cells + width + height) diagonal steps.
-    small = small and (width * height + width + height + 1) * diag < _EXACT_FLOAT
+    # The small loop's floats: any g or f is at most (cells + width + height) diagonal steps,
+    # and with a query's base offset (_search_small) all values lie in ±(2^53 − 1).
+    span = (width * height + width + height + 1) * diag
+    small = small and 2 * span + 4 < _EXACT_FLOAT
     stride = wide_stride(width) if small else width
     rows = successor_rows(stride, connectivity, k, small)
     if not small:
-        return _Tables(False, scale, diag, stride, rows, heading_offsets(stride), {}, [], 0)
+        return _Tables(False, scale, diag, stride, rows, heading_offsets(stride), {}, [], 0, 0.0)
     octile, centre = octile_table(height, width, k, connectivity)
     back_steps = {h << 8: (dx + dy * stride, dx, dy, int(bool(dx and dy)))
                   for h, (dx, dy) in enumerate(HEADINGS)}
-    return _Tables(True, scale, diag, stride, rows, [], back_steps, octile, centre)
+    return _Tables(True, scale, diag, stride, rows, [], back_steps, octile, centre, float(span))
