@@ -94,8 +94,8 @@ class MapSearch:
     """Integer-cost A* over one occupancy array (see module docstring).
 
     Built in O(cells) work in C (about 5–10 µs on 30×30, 1–2 ms on 512×512); the map must not
-    change afterwards. Queries take their work arrays from a pool shared by all maps of one
-    size and reset them after use, so concurrent queries (threads) each get their own.
+    change afterwards. Queries take their work arrays out of a pool shared by all maps of one
+    size (and put them back after use), so concurrent queries (threads) each get their own.
     """
 
     def __init__(self, occupied: bytes, height: int, width: int, connectivity: int) -> None:
