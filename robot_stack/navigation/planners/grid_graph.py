@@ -7,8 +7,8 @@ pruning, is a function of that byte and of the heading the cell was entered alon
 precomputed once per map width in a 9 × 256 table of step tuples (`layout.successor_rows`).
 The loop does one table lookup per expanded cell; on maps up to about 180×180 the heuristic is
 one more lookup (`layout.octile_table`, shared by all maps of a size). The arrival heading is
-also the parent link, so the work arrays are g and the arrival heading per cell (with a closed
-flag).
+also the parent link, so the work arrays are g and the arrival heading per cell; a closed cell
+is marked in one of them (see the two loops below).
 
 Canonical successors (Sturtevant & Rabin 2016, the ordering behind jump point search), for the
 8-connected grid without corner cutting (a diagonal step needs both orthogonal neighbours free):
@@ -203,15 +203,6 @@ class MapSearch:
         _give_back(_SMALL_POOL, n, (g, arrive, base))
         return result
 
-    def _found(self, path: list[Cell], cost: int, expanded: int) -> PlanResult:
-        """path: start to goal; cost: its integer cost a·S + b·D (module docstring)."""
-        # cost = L·S + b·(D − S) for L = a + b steps: recover b, the diagonals.
-        steps, tb = len(path) - 1, self._tables
-        diagonals = (cost - steps * tb.scale) // (tb.diag - tb.scale)
-        # Positional: a keyword call into the dataclass __init__ costs ~4 µs more when the CPU
-        # caches are cold (as after another planner ran), a tenth of a 30×30 query.
-        return PlanResult(True, path, (steps - diagonals) + diagonals * SQRT2, expanded)
-
     def _search_large(self, start: Cell, goal: Cell) -> PlanResult:
         w, n, tb = self.width, self.size, self._tables
         s, t = start[1] * w + start[0], goal[1] * w + goal[0]
@@ -280,7 +271,12 @@ class MapSearch:
                 i -= back[arrive[i] & 15]
             path.append(start)
             path.reverse()
-            result = self._found(path, g[t], len(order))
+            # g[t] = a·S + b·D = L·S + b·(D − S) for L = a + b steps: recover b, the diagonals.
+            steps = len(path) - 1
+            diagonals = (g[t] - steps * S) // R
+            # Positional: a keyword call into the dataclass __init__ costs ~4 µs more when the CPU
+            # caches are cold (as after another planner ran), a tenth of a 30×30 query.
+            result = PlanResult(True, path, (steps - diagonals) + diagonals * SQRT2, len(order))
         else:
             result = PlanResult(False, [], INF, len(order))
         for i in order:
@@ -355,7 +351,6 @@ def _shape_tables(height: int, width: int, connectivity: int, small: bool) -> _T
     # Exactness needs S > 2.5·N² with N ≥ the steps of any path or heuristic (module docstring).
     k = 2 * (width * height + width + height).bit_length() + 2
     scale, diag = 1 << k, math.isqrt(2 << (2 * k))
-    # The small loop's floats: any g or f is at most (cells + width + height) diagonal steps.
     # The small loop's floats: any g or f is at most (cells + width + height) diagonal steps,
     # and with a query's base offset (_search_small) all values lie in ±(2^53 − 1).
     span = (width * height + width + height + 1) * diag
