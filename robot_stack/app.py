@@ -118,14 +118,24 @@ def build_driver(cfg: RuntimeConfig, ctx: DriverContext) -> MotorDriver:
 
 def build_sink(cfg: RuntimeConfig, enabled: bool = True) -> TelemetrySink:
     """A ZenohSink from [telemetry], or a NullSink when disabled. Raises UserInputError
-    (TelemetryOpenError) when the port is taken."""
+    (TelemetryOpenError) when the port is taken or a router refuses the robot's credentials,
+    `SessionUnreachable` when no router answers at `connect`."""
     t = cfg.telemetry
     if not (enabled and t.enabled):
         return NullSink()
     from robot_stack.telemetry.zenoh_sink import ZenohSink
 
+    identity = None
+    if t.security:
+        from robot_stack.telemetry.identity import load_identity
+
+        identity = load_identity(cfg.resolve(t.security))
+    elif t.insecure_lan:
+        log.warning("%s: [telemetry] insecure_lan = true: telemetry and commands cross the network without "
+                    "TLS, authentication or access control (docs/remote.md)", cfg.path or "config")
     return ZenohSink(cfg.robot.id, mode=t.mode, listen=t.listen, connect=t.connect,
-                     allow_non_loopback=t.allow_non_loopback, queue_size=t.queue_size)
+                     allow_non_loopback=t.insecure_lan, identity=identity, queue_size=t.queue_size,
+                     source=f"{cfg.path or 'config'}: [telemetry]")
 
 
 class SimulatedObstacles:

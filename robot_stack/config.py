@@ -218,7 +218,8 @@ class TelemetryConfig:
     mode: str = "peer"                               # peer | client | router
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)  # where monitors connect
     connect: tuple[str, ...] = ()                    # routers/peers to connect to
-    allow_non_loopback: bool = False                 # set true on a robot reachable over a LAN
+    security: str = ""                               # a robot's .security.toml (robot-stack keys init)
+    insecure_lan: bool = False                       # non-loopback without TLS/auth: warns at every start
     queue_size: int = 4096                           # records buffered, drop-oldest beyond
 
 
@@ -374,8 +375,35 @@ def _check(cfg: RuntimeConfig, source: str) -> None:
 
     for name in ("listen", "connect"):
         for endpoint in getattr(t, name):
-            check_endpoint(endpoint, allow_non_loopback=t.allow_non_loopback, listen=name == "listen",
-                           source=f"{source}: [telemetry]")
+            check_endpoint(endpoint, allow_non_loopback=bool(t.security) or t.insecure_lan,
+                           listen=name == "listen", source=f"{source}: [telemetry]")
+    if t.security:
+        _check_security(cfg, source)
+
+
+def _check_security(cfg: RuntimeConfig, source: str) -> None:
+    """A robot with a security file is a TLS client of a router (robot-stack router), under its
+    own identity: the router's access control scopes it to robot/<its user>/**."""
+    t = cfg.telemetry
+    where = f"{source}: [telemetry]"
+    if t.mode != "client" or t.listen or not t.connect:
+        raise UserInputError(f"{where} security: a robot with a security file connects to a router as a "
+                             "client: set mode = \"client\", listen = [] and connect = [\"tls/HOST:PORT\"] "
+                             "(docs/remote.md)")
+    plain = [e for e in t.connect if not e.startswith("tls/")]
+    if plain:
+        raise UserInputError(f"{where} connect: {plain[0]!r}: with a security file every endpoint must be "
+                             "tls/HOST:PORT (credentials never go over plain TCP)")
+    from robot_stack.telemetry.identity import load_identity
+
+    identity = load_identity(cfg.resolve(t.security))
+    if identity.role != "robot":
+        raise UserInputError(f"{where} security: {identity.source} is a {identity.role}'s identity; a robot "
+                             "needs a robot identity (robot-stack keys init --robot ID)")
+    if identity.user != cfg.robot.id:
+        raise UserInputError(f"{where} security: {identity.source} is robot {identity.user!r}'s identity "
+                             f"but [robot] id is {cfg.robot.id!r} (the router lets a robot publish under "
+                             "its own id only)")
 
 
 _Need = Callable[[bool, str, str, str], None]

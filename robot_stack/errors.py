@@ -14,3 +14,9 @@ class RobotStackError(Exception):
 
 class UserInputError(RobotStackError, ValueError):
     """Bad input from the user: the message is printed as-is and the CLI exits 2."""
+
+
+class Unreachable(RobotStackError):
+    """Nothing answers at an address we must connect to (a router not started yet, a cable out):
+    a runtime failure, not bad input. The CLI prints the message as one line and exits 1, so a
+    service manager retries."""

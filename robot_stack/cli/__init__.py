@@ -19,7 +19,7 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn, Protocol
 
-from robot_stack.errors import UserInputError
+from robot_stack.errors import Unreachable, UserInputError
 
 # name -> (module, one-line help). The only place subcommands are listed.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -32,9 +32,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim-firmware": ("sim_bridge.cli", "run simulated motor-controller firmware on a pty or TCP link"),
     "run": ("robot_stack.cli.run_cmd", "run the onboard runtime from a TOML deployment config"),
     "monitor": ("robot_stack.cli.monitor_cmd", "watch, record or replay a robot's zenoh telemetry"),
+    "export-ros2": ("robot_stack.cli.export_ros2_cmd", "convert a monitor recording to a ROS 2 bag (MCAP)"),
     "demo": ("robot_stack.cli.demo_cmd", "the whole stack on a simulated robot (firmware, runtime, zenoh)"),
     "faults": ("robot_stack.cli.faults_cmd", "the fault campaign: each fault against the runtime in HIL"),
     "keys": ("robot_stack.cli.keys_cmd", "make the CA, certificates and passwords of a fleet's sessions"),
+    "router": ("robot_stack.cli.router_cmd", "a zenoh router (TLS, passwords, access control) for a fleet"),
 }
 
 
@@ -94,6 +96,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(modules[args.command].run(args))
     except UserInputError as exc:
         fail(str(exc))
+    except Unreachable as exc:
+        print(f"robot-stack: error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("robot-stack: interrupted", file=sys.stderr)
         return 130

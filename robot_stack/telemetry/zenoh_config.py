@@ -68,10 +68,12 @@ def make_zenoh_config(
         raise TelemetryConfigError(f"{source}: mode {mode!r} is not one of {', '.join(MODES)}")
     if mode == "client" and not connect:
         raise TelemetryConfigError(f"{source}: a client needs at least one connect endpoint")
+    # TLS with mutual certificates and a password is what makes another machine acceptable
+    open_to_lan = allow_non_loopback or identity is not None
     for endpoint in listen:
-        check_endpoint(endpoint, allow_non_loopback=allow_non_loopback, listen=True, source=source)
+        check_endpoint(endpoint, allow_non_loopback=open_to_lan, listen=True, source=source)
     for endpoint in connect:
-        check_endpoint(endpoint, allow_non_loopback=allow_non_loopback, listen=False, source=source)
+        check_endpoint(endpoint, allow_non_loopback=open_to_lan, listen=False, source=source)
     config = zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
@@ -134,6 +136,6 @@ def check_endpoint(
         loopback = False
     if not loopback:
         raise TelemetryConfigError(
-            f"{what}: {host} is not a loopback address (use 127.0.0.1, or set "
-            "allow_non_loopback for a robot on a LAN; see docs/telemetry.md)"
+            f"{what}: {host} is not a loopback address: another machine needs TLS and authentication "
+            "(a security file: docs/remote.md), or insecure_lan = true on a network you trust"
         )

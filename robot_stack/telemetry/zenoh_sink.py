@@ -27,6 +27,8 @@ from robot_stack.telemetry.zenoh_config import DEFAULT_ENDPOINT, make_zenoh_conf
 if TYPE_CHECKING:
     import zenoh
 
+    from robot_stack.telemetry.identity import Identity
+
 log = logging.getLogger(__name__)
 
 THREAD_NAME = "rs-telemetry"
@@ -41,11 +43,14 @@ class TelemetryOpenError(UserInputError):
 class ZenohSink:
     """Publishes records on `robot/<robot_id>/<topic>` through its own zenoh session.
 
-    Opening (in the constructor) blocks for a few milliseconds and raises `TelemetryOpenError`
-    (port already in use, no router reachable in client mode) or `TelemetryConfigError` (bad
-    mode/endpoint; non-loopback without `allow_non_loopback`). After that, `publish` never
-    blocks and never raises; `close` joins the thread within `close_timeout_s` and closes the
-    session.
+    Opening (in the constructor) blocks for a few milliseconds (with connect endpoints, until the
+    session joined a router or peer, at most `connect_timeout_s`) and raises `TelemetryOpenError`
+    (port already in use), `TelemetryConfigError` (bad mode/endpoint; non-loopback without
+    `allow_non_loopback` or an identity), another `UserInputError` (the far end refused the
+    identity's TLS or credentials) or `Unreachable` (nothing answers at `connect`); see
+    `telemetry.session`. identity: mutual TLS + user/password (`identity.load_identity`). After
+    that, `publish` never blocks and never raises; `close` joins the thread within
+    `close_timeout_s` and closes the session.
 
     queue_size: records buffered between the loop and the thread (drop-oldest beyond it);
     at 100 Hz with ~8 topics per tick, 1024 is about 1.3 s of telemetry.
@@ -59,25 +64,33 @@ class ZenohSink:
         listen: Sequence[str] = (DEFAULT_ENDPOINT,),
         connect: Sequence[str] = (),
         allow_non_loopback: bool = False,
+        identity: Identity | None = None,
+        source: str = "telemetry",
+        connect_timeout_s: float = 3.0,
         queue_size: int = 1024,
         latched_topics: Sequence[str] = (MissionRecord.TOPIC,),
         latch_period_s: float = 1.0,
         close_timeout_s: float = 2.0,
     ) -> None:
-        import zenoh
+
+        from robot_stack.telemetry.session import open_session
 
         self.robot_id = check_robot_id(robot_id)
-        config = make_zenoh_config(mode, listen, connect, allow_non_loopback=allow_non_loopback)
+        config = make_zenoh_config(mode, listen, connect, allow_non_loopback=allow_non_loopback,
+                                   identity=identity, source=source)
         self._queue = DropOldestQueue(queue_size)  # validates before anything is opened
         try:
-            self._session: zenoh.Session = zenoh.open(config)
-        except zenoh.ZError as exc:
-            where = ", ".join([*(f"listen {e}" for e in listen), *(f"connect {e}" for e in connect)])
-            hint = ("is the router it connects to running?" if mode == "client"
-                    else "is another robot-stack run/demo using that port?")
-            reason = str(exc).split(" at ")[0].strip()  # zenoh appends its Rust source location
+            self._session: zenoh.Session = open_session(
+                config, connect=connect, what=source, timeout_s=connect_timeout_s,
+                security=identity.source if identity is not None else None)
+        except UserInputError as exc:
+            if connect:
+                raise
+            where = ", ".join(f"listen {e}" for e in listen)
+            reason = str(exc).rpartition(": ")[2]
             raise TelemetryOpenError(
-                f"telemetry: cannot open a zenoh {mode} session ({where}): {reason} ({hint})"
+                f"{source}: cannot open a zenoh {mode} session ({where}): {reason} "
+                "(is another robot-stack run/demo using that port?)"
             ) from None
         self._latched_topics = frozenset(latched_topics)
         self._latched: dict[str, Record] = {}

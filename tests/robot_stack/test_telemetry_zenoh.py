@@ -21,7 +21,7 @@ import pytest
 import zenoh
 from test_telemetry_support import Received, free_port, sample_records, wait_linked, warm_zenoh_runtime
 
-from robot_stack.errors import UserInputError
+from robot_stack.errors import Unreachable, UserInputError
 from robot_stack.telemetry.records import EventRecord, ObjectivesRecord, PoseRecord, Record, decode_payload
 from robot_stack.telemetry.sink import TelemetrySink
 from robot_stack.telemetry.zenoh_config import (
@@ -167,9 +167,11 @@ def test_a_second_sink_on_the_same_port_fails_with_one_clear_line(endpoint):
     assert "cannot open a zenoh peer session" in text
 
 
-def test_client_sink_with_no_router_fails_clearly(endpoint):
-    with pytest.raises(TelemetryOpenError, match="cannot open a zenoh client session"):
+def test_client_sink_with_no_router_is_unreachable_not_bad_input(endpoint):
+    # exit 1 (a service manager retries until the router is up), not 2
+    with pytest.raises(Unreachable, match="nothing answers at") as info:
         ZenohSink("r1", mode="client", listen=[], connect=[endpoint])
+    assert not isinstance(info.value, UserInputError)
 
 
 def test_bad_robot_id_is_rejected_before_anything_opens():
