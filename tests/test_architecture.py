@@ -145,6 +145,10 @@ def _lazy_libraries(imp: Import) -> str | None:
 
 def _library_owners(imp: Import) -> str | None:
     owner = {"zenoh": ("robot_stack/telemetry/",), "onnxruntime": ("robot_stack/policy.py",),
+             "foxglove": ("robot_stack/telemetry/foxglove_view.py",),
+             "mcap": ("robot_stack/telemetry/recording.py",),
+             "rosbags": ("robot_stack/telemetry/ros2_export.py",),
+             "websockets": ("tests/",),  # a test-only client of the Foxglove server
              "can": (), "serial": ()}.get(imp.top)
     if imp.string or owner is None or imp.file.startswith(owner):
         return None

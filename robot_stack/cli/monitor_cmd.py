@@ -1,8 +1,8 @@
 """`robot-stack monitor`: watch and record a robot's zenoh telemetry, or replay a recording.
 
-Live:   robot-stack monitor [--connect tcp/127.0.0.1:7447] [--robot ID] [--record FILE]
-                            [--duration-s S] [--json]
-Replay: robot-stack monitor --replay FILE [--png OUT] [--map SPEC] [--robot ID] [--json]
+Live:   robot-stack monitor [--connect tcp/127.0.0.1:7447] [--robot ID] [--record FILE[.mcap]]
+                            [--foxglove [HOST:PORT]] [--security FILE] [--duration-s S] [--json]
+Replay: robot-stack monitor --replay FILE(.jsonl|.mcap) [--png OUT] [--map SPEC] [--robot ID] [--json]
 Exit codes: 0 ok; 1 nothing to connect to or no telemetry received; 2 bad input.
 """
 
@@ -16,6 +16,8 @@ from pathlib import Path
 
 from robot_stack.errors import UserInputError
 
+FOXGLOVE_DEFAULT = "127.0.0.1:8765"
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.epilog = ("Payloads and key space: docs/telemetry.md. The runtime listens on "
@@ -25,11 +27,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="zenoh endpoint of the runtime (default: %(default)s)")
     live.add_argument("--robot", metavar="ID", help="only this robot id (default: every robot, robot/*/**)")
     live.add_argument("--record", type=Path, metavar="FILE",
-                      help="record every message as JSON lines (flushed every 0.25 s)")
+                      help="record every message: FILE.mcap as MCAP (Foxglove channels plus every zenoh key "
+                      "verbatim), any other name as JSON lines (flushed every 0.25 s)")
+    live.add_argument("--foxglove", nargs="?", const=FOXGLOVE_DEFAULT, metavar="HOST:PORT",
+                      help="also serve a live Foxglove WebSocket view (default with no value: %(const)s; "
+                      "port 0 picks a free one, printed on stderr)")
+    live.add_argument("--security", type=Path, metavar="FILE",
+                      help="a .security.toml from `robot-stack keys init`: mutual TLS + user/password "
+                      "(--connect must then be tls/HOST:PORT)")
     live.add_argument("--overwrite", action="store_true", help="replace an existing --record file")
     live.add_argument("--duration-s", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
     live.add_argument("--allow-non-loopback", action="store_true",
-                      help="allow a non-loopback endpoint (a robot on a LAN; read docs/telemetry.md first)")
+                      help="allow a non-loopback --connect endpoint or --foxglove host (a robot on a LAN; "
+                      "read docs/telemetry.md first)")
     replay = parser.add_argument_group("replay")
     replay.add_argument("--replay", type=Path, metavar="FILE", help="read a recording instead of connecting")
     replay.add_argument("--png", type=Path, metavar="OUT", help="with --replay: plot the run to this PNG")
@@ -47,9 +57,10 @@ def run(args: argparse.Namespace) -> int:
             if value is not None:
                 raise UserInputError(f"monitor: {flag} needs --replay FILE")
         return _live(args)
-    if args.record is not None or args.duration_s is not None or args.overwrite:
-        raise UserInputError("monitor: --record, --overwrite and --duration-s are for live monitoring, "
-                             "not --replay")
+    live_only = (args.record, args.duration_s, args.foxglove, args.security)
+    if any(value is not None for value in live_only) or args.overwrite:
+        raise UserInputError("monitor: --record, --overwrite, --duration-s, --foxglove and --security are "
+                             "for live monitoring, not --replay")
     return _replay(args)
 
 
@@ -58,6 +69,11 @@ def _live(args: argparse.Namespace) -> int:
 
     if args.duration_s is not None and not (math.isfinite(args.duration_s) and args.duration_s > 0):
         raise UserInputError(f"monitor: --duration-s must be a positive number, got {args.duration_s}")
+    foxglove = None
+    if args.foxglove is not None:
+        from robot_stack.telemetry.foxglove_view import parse_address
+
+        foxglove = parse_address(args.foxglove, allow_non_loopback=args.allow_non_loopback)
     options = MonitorOptions(
         connect=args.connect,
         robot_id=args.robot,
@@ -66,6 +82,8 @@ def _live(args: argparse.Namespace) -> int:
         json_output=args.json,
         allow_non_loopback=args.allow_non_loopback,
         overwrite=args.overwrite,
+        foxglove=foxglove,
+        security=args.security,
     )
     return run_monitor(options)
 

@@ -11,6 +11,12 @@ second, so a Ctrl-C or a crash loses at most the last fraction of a second.
 A reader skips and counts each bad line (not JSON, not a message line, a non-finite or
 out-of-range number) instead of rejecting the whole file, and reports every one (`bad_lines`);
 a file with no valid message at all is refused as not a recording.
+
+`monitor --record run.mcap` writes MCAP instead (`telemetry.foxglove_view`): each zenoh key's
+payloads verbatim on a channel `/zenoh/<key>` (metadata `zenoh_key`), with the receive time as
+`log_time`. `scan_recording` tells the formats apart by the file's first bytes and reads either
+into the same messages, so a replay of one gives the same summary as the other; for MCAP a
+message's `line` is its 1-based number among the recorded messages.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,6 +36,8 @@ from robot_stack.telemetry.records import TelemetryDecodeError, loads_json
 
 FORMAT = "robot-stack-telemetry"
 FORMAT_VERSION = 1
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+MCAP_RAW_KEY = "zenoh_key"  # channel metadata naming the zenoh key a verbatim channel carries
 
 
 @dataclass(frozen=True, slots=True)
@@ -173,6 +182,8 @@ def scan_recording(path: Path, warn: Callable[[str], None] | None = None) -> Rec
         raw = path.read_bytes()
     except OSError as exc:
         raise UserInputError(f"{path}: cannot read the recording ({exc.strerror})") from None
+    if raw.startswith(MCAP_MAGIC):
+        return _scan_mcap(path, raw, warn)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -210,6 +221,63 @@ def scan_recording(path: Path, warn: Callable[[str], None] | None = None) -> Rec
         if not lines[0].strip():
             raise UserInputError(f"{path}: empty file, not a telemetry recording")
     return Recording(messages, bad)
+
+
+def _scan_mcap(path: Path, raw: bytes, warn: Callable[[str], None] | None) -> Recording:
+    """The verbatim channels of an MCAP recording, read record by record (a file cut short by a
+    crash gives what was written before the cut, with a note to `warn`)."""
+    import io
+
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    keys: dict[int, str] = {}
+    messages: list[RecordedMessage] = []
+    bad: list[tuple[int, str]] = []
+    try:
+        for record in StreamReader(io.BytesIO(raw), skip_magic=False).records:
+            if isinstance(record, Channel) and MCAP_RAW_KEY in record.metadata:
+                keys[record.id] = record.metadata[MCAP_RAW_KEY]
+            elif isinstance(record, Metadata) and record.name == "robot-stack":
+                _check_header(path, {"format": record.metadata.get("format"),
+                                     "version": _int_or_text(record.metadata.get("version"))})
+            elif isinstance(record, Message) and record.channel_id in keys:
+                number = len(messages) + len(bad) + 1
+                try:
+                    messages.append(_verbatim(number, keys[record.channel_id], record.log_time, record.data))
+                except _BadLine as exc:
+                    bad.append((number, str(exc)))
+    except (McapError, EOFError, ValueError, struct.error) as exc:
+        if not messages and not bad:
+            raise UserInputError(f"{path}: not a readable MCAP recording ({type(exc).__name__}: "
+                                 f"{str(exc)[:120]})") from None
+        if warn is not None:
+            warn(f"{path}: the MCAP file ends early (a crash?); read {len(messages)} messages before the cut")
+    if not messages:
+        if bad:
+            number, reason = bad[0]
+            raise UserInputError(f"{path}: message {number}: {reason} (no valid message: "
+                                 "not a telemetry recording)")
+        raise UserInputError(f"{path}: no /zenoh/<key> channels with messages: not a robot-stack recording")
+    return Recording(messages, bad)
+
+
+def _verbatim(number: int, key: str, log_time_ns: int, data: bytes) -> RecordedMessage:
+    """A message as `monitor` received it: the same decoding a JSON-lines line gets."""
+    text = data.decode("utf-8", errors="replace")
+    json_text = _strict_json_text(text)
+    rx_s = log_time_ns / 1e9
+    if json_text is None:
+        return RecordedMessage(key, rx_s, None, text, line=number)
+    try:
+        return RecordedMessage(key, rx_s, loads_json(json_text, ""), line=number)
+    except TelemetryDecodeError as exc:  # an integer out of the int64 range
+        raise _BadLine(str(exc)) from None
+
+
+def _int_or_text(value: str | None) -> int | str | None:
+    return int(value) if value is not None and value.isdigit() else value
 
 
 def _check_header(path: Path, header: dict[str, Any]) -> None:

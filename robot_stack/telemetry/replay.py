@@ -1,5 +1,8 @@
 """`robot-stack monitor --replay`: turn a recording into a summary and a PNG of the run.
 
+A recording is JSON lines or MCAP (`recording.scan_recording` reads both into the same
+messages), so everything here works on either.
+
 The plot shows, in the world frame (metres, `origin="lower"`): the map (from `--map` or the
 recording's `mission` record, via `robot_stack.navigation.presets.resolve_map`), the planned
 path, the EKF path with 2σ covariance ellipses every N samples, the ground truth when the
@@ -57,6 +60,10 @@ class RecordedRun:
     # Lines skipped as bad, (line number, reason): not a message line, or a payload that does
     # not decode (not JSON, NaN, a number out of range, a missing field).
     bad_lines: list[tuple[int, str]] = field(default_factory=list)
+    # Wall clock minus the robot's monotonic clock (s): the smallest `rx_s - t_s` seen, i.e. the
+    # receive time of the fastest delivery. `t_s + rx_offset_s` stamps records in Unix time
+    # without the network's jitter (export-ros2). None when nothing decoded.
+    rx_offset_s: float | None = None
 
 
 def load_run(
@@ -98,6 +105,9 @@ def load_run(
             run.bad_lines.append((message.line, str(exc)))
             continue
         decoded += 1
+        offset = message.rx_s - record.t_s
+        if math.isfinite(offset) and (run.rx_offset_s is None or offset < run.rx_offset_s):
+            run.rx_offset_s = offset
         run.counts[topic] = run.counts.get(topic, 0) + 1
         _add(run, record)
     run.bad_lines.sort()
