@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from robot_stack.errors import UserInputError
+from robot_stack.telemetry.access import Access
 from robot_stack.telemetry.keys import is_plain_name
 
 ROLES = ("robot", "operator", "viewer", "router")
@@ -58,6 +59,7 @@ class Identity:
     root_ca: Path
     source: Path  # the .security.toml it came from
     dictionary_file: Path | None = None  # routers only: the user:password lines
+    access: Access | None = None  # routers only: who is robot, operator, viewer (the ACL's input)
 
 
 def _check_name(kind: str, name: str) -> None:
@@ -171,6 +173,10 @@ def _write_identities(out: Path, people: Sequence[tuple[str, str]], hosts: Seque
                  f'certificate = "{stem}.pem"', f'private_key = "{stem}.key"', 'root_ca = "ca.pem"']
         if role == "router":
             lines.append('dictionary_file = "users.txt"')
+            lines.append("\n# the roles the router's access control enforces (docs/remote.md)\n[access]")
+            for group in ("robot", "operator", "viewer"):
+                names = ", ".join(f'"{n}"' for r, n in people if r == group)
+                lines.append(f"{group}s = [{names}]")
         _write_secret(out / f"{stem}.security.toml",
                       ("# robot-stack identity (robot-stack keys init); paths relative to this file\n"
                        + "\n".join(lines) + "\n").encode())
@@ -201,7 +207,7 @@ def load_identity(path: str | Path) -> Identity:
         raise UserInputError(f"{src}: not valid TOML: {str(exc).splitlines()[0]}") from None
     _private(src, str(src))
     required = ("role", "user", "password_file", "certificate", "private_key", "root_ca")
-    fields = (*required, "dictionary_file")  # the dictionary: routers only
+    fields = (*required, "dictionary_file", "access")  # the dictionary and access: routers only
     unknown = sorted(set(raw) - set(fields))
     if unknown:
         raise UserInputError(f"{src}: unknown field {unknown[0]!r} (known: {', '.join(fields)})")
@@ -212,6 +218,9 @@ def load_identity(path: str | Path) -> Identity:
         raise UserInputError(f"{src}: role: must be one of {', '.join(ROLES)}, got {raw['role']!r}")
     if raw["role"] == "router" and not isinstance(raw.get("dictionary_file"), str):
         raise UserInputError(f"{src}: dictionary_file: a router needs its user:password file")
+    for name in ("dictionary_file", "access"):
+        if raw["role"] != "router" and name in raw:
+            raise UserInputError(f"{src}: {name}: only a router's security file has one")
 
     def file(name: str, secret: bool) -> Path:
         p = Path(raw[name])
@@ -226,7 +235,38 @@ def load_identity(path: str | Path) -> Identity:
     password = password_file.read_text(encoding="utf-8").strip()
     if not password or ":" in password or "\n" in password:
         raise UserInputError(f"{src}: password_file: {password_file} must hold one password line without ':'")
+    dictionary = file("dictionary_file", True) if "dictionary_file" in raw else None
+    access = _access(raw, src, dictionary) if raw["role"] == "router" else None
     return Identity(role=raw["role"], user=raw["user"], password=password,
                     certificate=file("certificate", False), private_key=file("private_key", True),
-                    root_ca=file("root_ca", False), source=src,
-                    dictionary_file=file("dictionary_file", True) if "dictionary_file" in raw else None)
+                    root_ca=file("root_ca", False), source=src, dictionary_file=dictionary, access=access)
+
+
+def _access(raw: dict[str, object], src: Path, dictionary: Path | None) -> Access:
+    """The router's [access] table: each role's user names, every one in the dictionary."""
+    table = raw.get("access")
+    if not isinstance(table, dict):
+        raise UserInputError(f"{src}: [access]: a router needs the roles its access control enforces "
+                             "(robots, operators, viewers lists)")
+    unknown = sorted(set(table) - {"robots", "operators", "viewers"})
+    if unknown:
+        raise UserInputError(f"{src}: [access] unknown field {unknown[0]!r} "
+                             "(known: robots, operators, viewers)")
+    groups: dict[str, tuple[str, ...]] = {}
+    for group in ("robots", "operators", "viewers"):
+        names = table.get(group, [])
+        if not isinstance(names, list) or not all(isinstance(n, str) and is_plain_name(n) for n in names):
+            raise UserInputError(f"{src}: [access] {group}: must be a list of user names")
+        groups[group] = tuple(names)
+    access = Access(**groups)
+    users = access.users
+    if len(set(users)) != len(users):
+        dup = next(n for n in users if users.count(n) > 1)
+        raise UserInputError(f"{src}: [access]: {dup!r} has two roles; a user has exactly one")
+    known = set()
+    if dictionary is not None:
+        known = {line.partition(":")[0] for line in dictionary.read_text(encoding="utf-8").splitlines()}
+    missing = [n for n in users if n not in known]
+    if missing:
+        raise UserInputError(f"{src}: [access]: user {missing[0]!r} has no password in {dictionary}")
+    return access

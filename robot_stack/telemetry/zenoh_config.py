@@ -59,8 +59,9 @@ def make_zenoh_config(
     host when `allow_non_loopback` is False. Does not open anything.
     identity: credentials (`identity.load_identity`): mutual TLS with the identity's certificate
     and key, trusting only its CA, and user/password authentication (a router checks others
-    against its dictionary file). Every endpoint must then be `tls/`: credentials are never sent
-    over plain TCP.
+    against its dictionary file, and enforces the access control generated from its `[access]`
+    roles: `telemetry.access`). Every endpoint must then be `tls/`: credentials are never sent
+    over plain TCP, and non-loopback endpoints are allowed.
     """
     import zenoh
 
@@ -102,6 +103,10 @@ def _insert_identity(config: zenoh.Config, identity: Identity) -> None:
     if identity.dictionary_file is not None:
         dictionary = json.dumps(str(identity.dictionary_file))
         config.insert_json5("transport/auth/usrpwd/dictionary_file", dictionary)
+    if identity.access is not None:
+        from robot_stack.telemetry.access import acl_config
+
+        config.insert_json5("access_control", json.dumps(acl_config(identity.access)))
 
 
 def check_endpoint(

@@ -128,9 +128,9 @@ def test_mutual_tls_with_passwords_delivers_between_fleet_identities(keys: Path)
                                load_identity(keys / "operator-alice.security.toml"))
     try:
         got = threading.Event()
-        sub = server.declare_subscriber("robot/r1/cmd/estop", lambda s: got.set())
+        sub = server.declare_subscriber("robot/r1/obstacles", lambda s: got.set())
         time.sleep(0.2)  # the subscription reaches the client
-        client.put("robot/r1/cmd/estop", b"{}")
+        client.put("robot/r1/obstacles", b"{}")
         assert got.wait(5.0)
         sub.undeclare()
     finally:

@@ -1,0 +1,109 @@
+"""Access control for a fleet's router, generated from the roles of `robot-stack keys init`.
+
+Behind the router every session is authenticated (mutual TLS and a user/password from the
+router's dictionary), and zenoh's access control decides, per user, what may cross the router.
+The default is deny; each identity is allowed exactly what its role needs:
+
+| role | may put | subscribes to | may query | answers queries on |
+|---|---|---|---|---|
+| robot `R` | `robot/R/**` but its inputs | its inputs | - | `robot/R/cmd/**`, `robot/R/status` |
+| operator `U` | `robot/*/obstacles`, `robot/*/estop` | `robot/**` | `robot/*/cmd/*/operator/U`, status | - |
+| viewer `V` | nothing | `robot/**` | `robot/*/cmd/*/viewer/V`, status | - |
+
+A robot's inputs are `robot/R/cmd/**`, `robot/R/obstacles` and `robot/R/estop`. So:
+- a robot publishes under its own id only: it cannot forge another robot's pose or feed its own
+  (or another robot's) obstacles, e-stop or commands;
+- a command is a query on `robot/<id>/cmd/<verb>/<role>/<user>`, and a user can only send one
+  whose last two chunks are its own role and name: the robot learns an authenticated sender from
+  the key. A viewer's command reaches the robot only to be refused there, which makes the attempt
+  visible in telemetry; a viewer cannot impersonate an operator;
+- a wildcard command (`robot/*/cmd/...`) reaches no robot: a robot answers only queries inside
+  its own `robot/R/...` key space;
+- obstacles and the hard e-stop topic come from operators only (a tracker gets an operator
+  identity).
+
+zenoh drops a denied message silently (visible only in the router's TRACE log): a denied put
+returns normally, a denied query gets no reply. `robot-stack command` therefore waits for the
+robot's reply and says "no reply" rather than claiming success. A policy that names a rule that
+does not exist makes `zenoh.open` fail, so a broken generated config fails closed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from robot_stack.telemetry.keys import KEY_ROOT
+
+# put: publish; declare_*: announce a subscriber/queryable; query/reply: commands and status
+_DECLARE = ["declare_subscriber", "declare_queryable"]
+_BOTH = ["ingress", "egress"]
+
+
+@dataclass(frozen=True)
+class Access:
+    """Who is who behind a router: the user names of each role (names are unique)."""
+
+    robots: tuple[str, ...] = ()
+    operators: tuple[str, ...] = ()
+    viewers: tuple[str, ...] = ()
+
+    @property
+    def users(self) -> tuple[str, ...]:
+        return (*self.robots, *self.operators, *self.viewers)
+
+
+def robot_inputs(robot: str) -> list[str]:
+    """The key expressions a robot listens to and must never put on itself."""
+    own = f"{KEY_ROOT}/{robot}"
+    return [f"{own}/cmd/**", f"{own}/obstacles", f"{own}/estop"]
+
+
+def command_keys(role: str, user: str) -> list[str]:
+    """What a sender of `role`/`user` may query: its own commands to any robot, and status."""
+    return [f"{KEY_ROOT}/*/cmd/*/{role}/{user}", f"{KEY_ROOT}/*/status"]
+
+
+def _rule(rule_id: str, messages: Sequence[str], flows: Sequence[str], keys: Sequence[str],
+          permission: str = "allow") -> dict[str, Any]:
+    return {"id": rule_id, "messages": list(messages), "flows": list(flows), "permission": permission,
+            "key_exprs": list(keys)}
+
+
+def acl_config(access: Access) -> dict[str, Any]:
+    """zenoh's `access_control` section for `access` (the table in the module docstring)."""
+    rules: list[dict[str, Any]] = []
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+
+    def grant(user: str, user_rules: list[dict[str, Any]]) -> None:
+        rules.extend(user_rules)
+        subjects.append({"id": f"user-{user}", "usernames": [user]})
+        policies.append({"rules": [r["id"] for r in user_rules], "subjects": [f"user-{user}"]})
+
+    for robot in access.robots:
+        own, inputs = f"{KEY_ROOT}/{robot}", robot_inputs(robot)
+        answers = [f"{own}/cmd/**", f"{own}/status"]
+        grant(robot, [
+            _rule(f"{robot}-telemetry", ["put"], ["ingress"], [f"{own}/**"]),
+            _rule(f"{robot}-not-own-inputs", ["put"], ["ingress"], inputs, permission="deny"),
+            _rule(f"{robot}-declare", _DECLARE, _BOTH, [f"{own}/**"]),
+            _rule(f"{robot}-inputs", ["put"], ["egress"], inputs),
+            _rule(f"{robot}-queries", ["query"], ["egress"], answers),
+            _rule(f"{robot}-replies", ["reply"], ["ingress"], answers),
+        ])
+    for role, names in (("operator", access.operators), ("viewer", access.viewers)):
+        for user in names:
+            user_rules = [
+                _rule(f"{user}-declare", _DECLARE, _BOTH, [f"{KEY_ROOT}/**"]),
+                _rule(f"{user}-telemetry", ["put"], ["egress"], [f"{KEY_ROOT}/**"]),
+                _rule(f"{user}-queries", ["query"], ["ingress"], command_keys(role, user)),
+                _rule(f"{user}-replies", ["reply"], ["egress"], command_keys(role, user)),
+            ]
+            if role == "operator":
+                user_rules.append(_rule(f"{user}-inputs", ["put"], ["ingress"],
+                                        [f"{KEY_ROOT}/*/obstacles", f"{KEY_ROOT}/*/estop"]))
+            grant(user, user_rules)
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}
