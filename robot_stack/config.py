@@ -247,8 +247,9 @@ class RuntimeConfig:
 # ------------------------------------------------------------------------------------------
 # loading and validation
 
-def load_config(path: str | Path) -> RuntimeConfig:
-    """Read and validate a deployment TOML file. Raises UserInputError naming file and field."""
+def load_config(path: str | Path, *, check: bool = True) -> RuntimeConfig:
+    """Read and validate a deployment TOML file. Raises UserInputError naming file and field.
+    check=False: fields and types only; the caller applies overrides, then `revalidate`."""
     from robot_stack.navigation.maps_io import read_bounded
 
     p = Path(path)
@@ -261,15 +262,22 @@ def load_config(path: str | Path) -> RuntimeConfig:
         raise UserInputError(f"{p}: not valid TOML: {str(exc).splitlines()[0]}") from None
     except RecursionError:  # thousands of nested arrays
         raise UserInputError(f"{p}: not valid TOML: nested too deeply") from None
-    return parse_config(raw, str(p))
+    return parse_config(raw, str(p), check=check)
 
 
-def parse_config(raw: dict[str, Any], source: str = "<config>") -> RuntimeConfig:
+def parse_config(raw: dict[str, Any], source: str = "<config>", *, check: bool = True) -> RuntimeConfig:
     """Validate an already-parsed TOML document (see `load_config`)."""
     cfg = _build(RuntimeConfig, raw, source, "", skip={"path"})
     cfg = RuntimeConfig(**{f.name: getattr(cfg, f.name) for f in fields(cfg) if f.name != "path"},
                         path=source)
-    _check(cfg, source)
+    if check:
+        _check(cfg, source)
+    return cfg
+
+
+def revalidate(cfg: RuntimeConfig) -> RuntimeConfig:
+    """Check a config again after command-line overrides (`dataclasses.replace`); returns it."""
+    _check(cfg, cfg.path or "<config>")
     return cfg
 
 
@@ -379,6 +387,12 @@ def _check(cfg: RuntimeConfig, source: str) -> None:
                            listen=name == "listen", source=f"{source}: [telemetry]")
     if t.security:
         _check_security(cfg, source)
+    elif t.enabled:
+        tls = [e for e in (*t.listen, *t.connect) if e.startswith("tls/")]
+        if tls:
+            raise UserInputError(f"{source}: [telemetry] {tls[0]!r}: a tls/ endpoint needs this robot's "
+                                 "identity: set security = \"…/robot-<id>.security.toml\" or pass "
+                                 "run --security FILE")
 
 
 def _check_security(cfg: RuntimeConfig, source: str) -> None:
@@ -401,9 +415,9 @@ def _check_security(cfg: RuntimeConfig, source: str) -> None:
         raise UserInputError(f"{where} security: {identity.source} is a {identity.role}'s identity; a robot "
                              "needs a robot identity (robot-stack keys init --robot ID)")
     if identity.user != cfg.robot.id:
-        raise UserInputError(f"{where} security: {identity.source} is robot {identity.user!r}'s identity "
-                             f"but [robot] id is {cfg.robot.id!r} (the router lets a robot publish under "
-                             "its own id only)")
+        raise UserInputError(f"{where} security: {identity.source} is the identity of robot "
+                             f"{identity.user!r} but [robot] id is {cfg.robot.id!r} (the router lets a "
+                             "robot publish under its own id only)")
 
 
 _Need = Callable[[bool, str, str, str], None]

@@ -10,6 +10,7 @@ import dataclasses
 import json
 import math
 import sys
+from pathlib import Path
 from typing import Any
 
 from robot_stack.registry import POLICY_KINDS
@@ -20,6 +21,8 @@ examples:
   robot-stack sim-firmware --protocol odrive-can                  # terminal 1: prints {"link": ...}
   robot-stack run --config deploy/config/hil-odrive.toml --link /dev/pts/N   # terminal 2
   robot-stack run --config deploy/config/robot-odrive.toml        # on the robot (SocketCAN can0)
+  robot-stack run --config fleet.toml --robot-id r2 --security keys/robot-r2.security.toml
+                                                                  # one of several robots behind a router
 SIGINT/SIGTERM stop the wheels before the process exits. Exit status: 0 goal reached or stopped
 by a signal / e-stop; 1 a runtime failure worth retrying (the drive could not be opened or armed,
 a link failure, a fault, stale feedback, the time limit, ...: systemd restarts the service);
@@ -36,18 +39,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(roboclaw-serial), e.g. the pty that sim-firmware printed")
     parser.add_argument("--policy", choices=POLICY_KINDS,
                         help="override [policy] kind (planner-backed policies for comparison)")
+    parser.add_argument("--robot-id", metavar="ID",
+                        help="override [robot] id (several robots from one config)")
+    parser.add_argument("--security", metavar="FILE",
+                        help="override [telemetry] security: this robot's .security.toml (docs/remote.md)")
     parser.add_argument("--no-telemetry", action="store_true", help="do not open a zenoh session")
     parser.add_argument("--json", action="store_true", help="print the result as one JSON object")
 
 
-def apply_overrides(cfg: Any, link: str | None, policy: str | None) -> Any:
-    """The config with the command line's --link / --policy applied."""
+def apply_overrides(cfg: Any, link: str | None, policy: str | None, robot_id: str | None = None,
+                    security: str | None = None) -> Any:
+    """The config with the command line's --link / --policy / --robot-id / --security applied
+    (and checked again: a bad --robot-id is one line naming it, exit 2)."""
+    from robot_stack.config import revalidate
+
     driver = cfg.driver
     if link:
         driver = dataclasses.replace(driver, odrive=dataclasses.replace(driver.odrive, channel=link),
                                      roboclaw=dataclasses.replace(driver.roboclaw, port=link))
     pol = dataclasses.replace(cfg.policy, kind=policy) if policy else cfg.policy
-    return dataclasses.replace(cfg, driver=driver, policy=pol)
+    robot = dataclasses.replace(cfg.robot, id=robot_id) if robot_id is not None else cfg.robot
+    telemetry = cfg.telemetry
+    if security is not None:
+        # a path on the command line is relative to where the command runs, not to the config
+        telemetry = dataclasses.replace(telemetry, security=str(Path(security).resolve()))
+    cfg = dataclasses.replace(cfg, driver=driver, policy=pol, robot=robot, telemetry=telemetry)
+    return revalidate(cfg) if (robot_id is not None or security is not None) else cfg
+
 
 
 def result_dict(result: Any) -> dict[str, Any]:
@@ -79,10 +97,13 @@ def planned_path(rt: Any) -> list[tuple[int, int]]:
 def run(args: argparse.Namespace) -> int:
     from firmware_interface.types import DriverError
     from robot_stack.app import build_runtime, run_mission
-    from robot_stack.config import load_config
+    from robot_stack.config import load_config, revalidate
     from robot_stack.safety import StopCause
 
-    cfg = apply_overrides(load_config(args.config), args.link, args.policy)
+    # overrides first, then every check on what will actually run (--security may supply the
+    # identity a tls/ endpoint needs)
+    raw = load_config(args.config, check=False)
+    cfg = revalidate(apply_overrides(raw, args.link, args.policy, args.robot_id, args.security))
     rt = build_runtime(cfg, telemetry=not args.no_telemetry)
     try:
         result = run_mission(rt, planned_path(rt))
