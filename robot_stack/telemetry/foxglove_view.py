@@ -238,8 +238,13 @@ class FoxgloveView:
         for robot in self._robots.values():
             if robot.path_dirty and now - robot.path_sent_s >= PATH_PERIOD_S:
                 self._send_path(robot, now, log_time)
-        if self._mcap is not None and now - self._flushed_s >= MCAP_FLUSH_PERIOD_S:
-            self._flushed_s = now
+        if now - self._flushed_s >= MCAP_FLUSH_PERIOD_S:
+            self.flush()
+
+    def flush(self) -> None:
+        """Finish the MCAP chunk in progress and write it out (what a crash can no longer lose)."""
+        self._flushed_s = time.monotonic()
+        if self._mcap is not None:
             self._mcap.flush()
 
     def close(self) -> None:
