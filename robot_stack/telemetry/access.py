@@ -6,11 +6,12 @@ The default is deny; each identity is allowed exactly what its role needs:
 
 | role | may put | subscribes to | may query | answers queries on |
 |---|---|---|---|---|
-| robot `R` | `robot/R/**` but its inputs | its inputs | - | `robot/R/cmd/**`, `robot/R/status` |
+| robot `R` | `robot/R/**` but its inputs | its inputs | - | `robot/R/cmd/*/**`, `robot/R/status` |
 | operator `U` | `robot/*/obstacles`, `robot/*/estop` | `robot/**` | `robot/*/cmd/*/operator/U`, status | - |
 | viewer `V` | nothing | `robot/**` | `robot/*/cmd/*/viewer/V`, status | - |
 
-A robot's inputs are `robot/R/cmd/**`, `robot/R/obstacles` and `robot/R/estop`. So:
+A robot's inputs are `robot/R/cmd/*/**` (commands; `robot/R/cmd` itself is its wheel-command
+telemetry), `robot/R/obstacles` and `robot/R/estop`. So:
 - a robot publishes under its own id only: it cannot forge another robot's pose or feed its own
   (or another robot's) obstacles, e-stop or commands;
 - a command is a query on `robot/<id>/cmd/<verb>/<role>/<user>`, and a user can only send one
@@ -55,9 +56,11 @@ class Access:
 
 
 def robot_inputs(robot: str) -> list[str]:
-    """The key expressions a robot listens to and must never put on itself."""
+    """The key expressions a robot listens to and must never put on itself. Commands are
+    `cmd/*/**`, not `cmd/**`: `**` also matches zero chunks, and `robot/R/cmd` itself is the
+    robot's wheel-command telemetry."""
     own = f"{KEY_ROOT}/{robot}"
-    return [f"{own}/cmd/**", f"{own}/obstacles", f"{own}/estop"]
+    return [f"{own}/cmd/*/**", f"{own}/obstacles", f"{own}/estop"]
 
 
 def command_keys(role: str, user: str) -> list[str]:
@@ -84,11 +87,15 @@ def acl_config(access: Access) -> dict[str, Any]:
 
     for robot in access.robots:
         own, inputs = f"{KEY_ROOT}/{robot}", robot_inputs(robot)
-        answers = [f"{own}/cmd/**", f"{own}/status"]
+        answers = [f"{own}/cmd/*/**", f"{own}/status"]
         grant(robot, [
             _rule(f"{robot}-telemetry", ["put"], ["ingress"], [f"{own}/**"]),
             _rule(f"{robot}-not-own-inputs", ["put"], ["ingress"], inputs, permission="deny"),
-            _rule(f"{robot}-declare", _DECLARE, _BOTH, [f"{own}/**"]),
+            _rule(f"{robot}-declare", _DECLARE, ["ingress"], [f"{own}/**"]),
+            # Learning who subscribes: a declared publisher (as the runtime's) sends nothing
+            # until a matching subscription reaches it, and a monitor's `robot/**` or
+            # `robot/*/**` is not inside `robot/R/**`, so the robot must see those as they are.
+            _rule(f"{robot}-subscriptions", _DECLARE, ["egress"], [f"{KEY_ROOT}/**"]),
             _rule(f"{robot}-inputs", ["put"], ["egress"], inputs),
             _rule(f"{robot}-queries", ["query"], ["egress"], answers),
             _rule(f"{robot}-replies", ["reply"], ["ingress"], answers),

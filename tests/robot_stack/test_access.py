@@ -103,11 +103,29 @@ def settle() -> None:
 
 def test_robots_publish_under_their_own_id_only(fleet: Fleet) -> None:
     fleet.sessions["r1"].put("robot/r1/pose", b"r1-pose")
+    fleet.sessions["r1"].put("robot/r1/cmd", b"wheel-command")  # telemetry, beside the command keys
     fleet.sessions["r1"].put("robot/r2/pose", b"forged-by-r1")
+    fleet.sessions["r1"].put("robot/r1/cmd/estop/operator/alice", b"forged-command")
     settle()
     for person in ("alice", "bob"):
         assert fleet.got(person, "robot/r1/pose") == [b"r1-pose"]
+        assert fleet.got(person, "robot/r1/cmd") == [b"wheel-command"]
         assert fleet.got(person, "robot/r2/pose") == []
+        assert fleet.got(person, "robot/r1/cmd/estop/operator/alice") == []
+
+
+def test_a_declared_publisher_reaches_wildcard_subscriptions(fleet: Fleet) -> None:
+    # the runtime declares its publishers, which send only once a matching subscription reached
+    # them: a monitor's robot/** must reach the robot through the router
+    publisher = fleet.sessions["r2"].declare_publisher("robot/r2/loop")
+    try:
+        time.sleep(0.3)
+        publisher.put(b"declared")
+        settle()
+    finally:
+        publisher.undeclare()
+    for person in ("alice", "bob"):
+        assert fleet.got(person, "robot/r2/loop") == [b"declared"]
 
 
 def test_obstacles_and_hard_estop_come_from_operators_only(fleet: Fleet) -> None:
