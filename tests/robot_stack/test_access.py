@@ -262,3 +262,28 @@ def test_write_config_gives_zenohd_the_same_router_0600_never_overwriting(keys: 
     again = _cli(*args)
     assert again.returncode == 2
     assert "already exists" in again.stderr
+
+
+def _tampered(keys: Path, tmp_path: Path) -> Path:
+    """alice's identity with a wrong password (files 0600, as keys init writes them)."""
+    import shutil
+
+    out = tmp_path / "tampered"
+    out.mkdir(mode=0o700)
+    for name in ("operator-alice.security.toml", "operator-alice.pem", "operator-alice.key", "ca.pem"):
+        shutil.copy2(keys / name, out / name)
+    password = out / "operator-alice.password"
+    password.write_text("not-her-password\n")
+    password.chmod(0o600)
+    return out / "operator-alice.security.toml"
+
+
+@pytest.mark.parametrize("verb", [["monitor", "--duration-s", "1"], ["command", "--robot", "r1", "status"]])
+def test_a_wrong_password_is_one_line_and_exit_2(fleet: Fleet, keys: Path, tmp_path: Path,
+                                                 verb: list[str]) -> None:
+    tampered = str(_tampered(keys, tmp_path))
+    result = _cli(verb[0], "--connect", fleet.endpoint, "--security", tampered, *verb[1:])
+    assert result.returncode == 2, result.stderr
+    assert "answered but refused the session; check" in result.stderr
+    assert result.stderr.count("\n") == 1
+    assert "Traceback" not in result.stderr
