@@ -19,20 +19,32 @@ sink at 8 records per tick, and with a 1,000-record burst every second: the publ
 encodes JSON holding the GIL, so a backlog can delay the loop's wake-up by up to the
 interpreter's switch interval (5 ms by default). Run it on a quiet machine: other load on the
 cores shows up in every row alike.
+A Foxglove view attached: the 100 Hz loop's tick time (build + publish 8 records, µs) and wake
+lateness (ms), p50/p99, without a monitor and with a `robot-stack monitor --foxglove
+--record x.mcap` process subscribed (plus a WebSocket client subscribed to every channel, in its
+own process), on the same machine, side by side with the ratio.
+TCP vs TLS: pose latency robot → monitor (µs, p50/p99) through a `ZenohSink` listening on
+tcp/127.0.0.1 and on tls/127.0.0.1 (mutual TLS + user/password: identities made by
+`init_identities` in a temporary folder, the robot's on the listener, an operator's on the
+connecting client).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import queue
 import socket
 import statistics
+import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import zenoh
@@ -242,6 +254,152 @@ def bench_lateness(ticks: int) -> dict[str, Any]:
     return out
 
 
+# A Foxglove WebSocket client in its own process: subscribes to every channel as it is advertised
+# and reads until killed, so the server really encodes and sends.
+_WS_CLIENT = """
+import json, sys
+from websockets.sync.client import connect
+with connect(sys.argv[1], subprotocols=["foxglove.sdk.v1"]) as ws:
+    next_id = 1
+    while True:
+        message = ws.recv()
+        if isinstance(message, str) and json.loads(message)["op"] == "advertise":
+            subs = []
+            for channel in json.loads(message)["channels"]:
+                subs.append({"id": next_id, "channelId": channel["id"]})
+                next_id += 1
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+"""
+
+
+def loop_ticks(sink: ZenohSink, ticks: int) -> dict[str, float]:
+    """A 100 Hz absolute-deadline loop that builds and publishes a tick's 8 records: its tick
+    time (µs) and wake lateness (ms), p50/p99."""
+    period = 0.01
+    work: list[float] = []
+    late: list[float] = []
+    deadline = time.monotonic() + period
+    for tick in range(ticks):
+        while (left := deadline - time.monotonic()) > 0:
+            time.sleep(left)
+        late.append((time.monotonic() - deadline) * 1e3)
+        t0 = time.perf_counter_ns()
+        for topic, rec in tick_records(time.monotonic(), tick):
+            sink.publish(topic, rec)
+        work.append((time.perf_counter_ns() - t0) / 1000.0)
+        deadline += period
+    tick_us, late_ms = stats(work), stats(late)
+    return {"tick_p50_us": tick_us["p50_us"], "tick_p99_us": tick_us["p99_us"],
+            "late_p50_ms": late_ms["p50_us"], "late_p99_ms": late_ms["p99_us"]}
+
+
+def bench_foxglove_attached(ticks: int) -> dict[str, Any]:
+    """The loop without a monitor, then with `monitor --foxglove --record x.mcap` and a subscribed
+    WebSocket client attached (both separate processes on this machine)."""
+    endpoint = free_endpoint()
+    sink = ZenohSink("bench", listen=[endpoint], queue_size=1024)
+    out: dict[str, Any] = {}
+    monitor = client = None
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            out["without_monitor"] = loop_ticks(sink, ticks)
+            monitor = subprocess.Popen(
+                [sys.executable, "-m", "robot_stack", "monitor", "--connect", endpoint, "--foxglove",
+                 "127.0.0.1:0", "--record", str(Path(tmp) / "bench.mcap")],
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                env={**os.environ, "PYTHONUNBUFFERED": "1"})
+            assert monitor.stderr is not None
+            line = monitor.stderr.readline()
+            if not line.startswith("foxglove: ws://"):
+                raise RuntimeError(f"monitor did not start its server: {line!r}")
+            client = subprocess.Popen([sys.executable, "-c", _WS_CLIENT, line.split()[1]],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            loop_ticks(sink, 100)  # let the monitor subscribe and the client take every channel
+            out["with_monitor_foxglove"] = loop_ticks(sink, ticks)
+        finally:
+            for proc in (client, monitor):
+                if proc is not None:
+                    proc.terminate()
+                    try:
+                        proc.wait(timeout=10)
+                    except subprocess.TimeoutExpired:
+                        proc.kill()
+                        proc.wait()
+            if monitor is not None and monitor.stderr is not None:
+                monitor.stderr.close()
+            sink.close()
+        mcap = Path(tmp) / "bench.mcap"
+        out["mcap_bytes"] = mcap.stat().st_size if mcap.exists() else 0
+    base, attached = out["without_monitor"], out["with_monitor_foxglove"]
+    out["tick_p99_ratio"] = attached["tick_p99_us"] / base["tick_p99_us"]
+    out["late_p99_ratio"] = attached["late_p99_ms"] / base["late_p99_ms"] if base["late_p99_ms"] > 0 else None
+    return out
+
+
+def pose_latency(sink: ZenohSink, session: zenoh.Session, n: int) -> dict[str, float] | None:
+    """Latency (µs) of poses published at 500 Hz through `sink` and received by `session`."""
+    counter = Counter()
+    subscriber = session.declare_subscriber(f"robot/{sink.robot_id}/**", counter.on_sample)
+    try:
+        deadline = time.monotonic() + 5.0
+        while counter.n == 0 and time.monotonic() < deadline:  # a delivered probe: the route is up
+            sink.publish("pose", pose(-1.0))
+            time.sleep(0.01)
+        time.sleep(0.1)
+        with counter.lock:
+            counter.latencies_us.clear()
+        for _ in range(n):
+            sink.publish("pose", pose(time.monotonic()))
+            time.sleep(0.002)
+        time.sleep(0.3)
+        with counter.lock:
+            latencies = list(counter.latencies_us)
+    finally:
+        subscriber.undeclare()
+    return stats(latencies) if latencies else None
+
+
+def bench_tcp_vs_tls(n: int) -> dict[str, Any]:
+    """Pose latency robot → monitor: direct over TCP (the robot's peer listens, today's default),
+    and through a router over TCP and over TLS (robot and monitor are its clients, as in a fleet
+    behind `robot-stack router`): the last two differ only in TLS and authentication."""
+    from robot_stack.telemetry.identity import init_identities, load_identity
+
+    out: dict[str, Any] = {}
+    endpoint = free_endpoint()
+    sink = ZenohSink("r1", listen=[endpoint])
+    try:
+        with zenoh.open(make_zenoh_config("client", connect=[endpoint])) as session:
+            out["tcp_direct"] = pose_latency(sink, session, n)
+    finally:
+        sink.close()
+    with tempfile.TemporaryDirectory() as tmp:
+        keys = Path(tmp) / "keys"
+        init_identities(keys, robots=["r1"], operators=["op"])
+        ids = {name: load_identity(keys / f"{name}.security.toml")
+               for name in ("router-router", "robot-r1", "operator-op")}
+        for name, proto in (("tcp_router", "tcp"), ("tls_router", "tls")):
+            endpoint = f"{proto}/" + free_endpoint().removeprefix("tcp/")
+
+            def identity(who: str, proto: str = proto) -> Any:
+                return ids[who] if proto == "tls" else None
+
+            router = make_zenoh_config("router", listen=[endpoint], identity=identity("router-router"))
+            with zenoh.open(router):
+                sink = ZenohSink("r1", mode="client", listen=[], connect=[endpoint],
+                                 identity=identity("robot-r1"))
+                try:
+                    config = make_zenoh_config("client", connect=[endpoint], identity=identity("operator-op"))
+                    with zenoh.open(config) as session:
+                        out[name] = pose_latency(sink, session, n)
+                finally:
+                    sink.close()
+    if out["tcp_router"] and out["tls_router"]:
+        out["tls_vs_tcp_p50_ratio"] = out["tls_router"]["p50_us"] / out["tcp_router"]["p50_us"]
+        out["tls_vs_tcp_p99_ratio"] = out["tls_router"]["p99_us"] / out["tcp_router"]["p99_us"]
+    return out
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
@@ -249,6 +407,8 @@ def main() -> int:
     args = parser.parse_args()
     results = bench(2_000 if args.quick else 20_000)
     results["loop_wake_lateness"] = bench_lateness(100 if args.quick else 500)
+    results["foxglove_attached"] = bench_foxglove_attached(300 if args.quick else 2000)
+    results["pose_latency_tcp_vs_tls"] = bench_tcp_vs_tls(500 if args.quick else 3000)
     if args.json:
         print(json.dumps(results))
         return 0
@@ -281,6 +441,24 @@ def main() -> int:
     for name in ("no_sink_thread", "zenoh_sink_8_per_tick", "zenoh_sink_1000_burst_per_s"):
         row = lateness[name]
         print(f"  {name:48s} p50 {row['p50_ms']:8.3f}  p99 {row['p99_ms']:8.3f}  max {row['max_ms']:7.2f}")
+    fox = results["foxglove_attached"]
+    print("100 Hz loop with `monitor --foxglove --record x.mcap` + a subscribed WebSocket client attached")
+    for name in ("without_monitor", "with_monitor_foxglove"):
+        row = fox[name]
+        print(f"  {name:48s} tick p50 {row['tick_p50_us']:7.1f} µs  p99 {row['tick_p99_us']:7.1f} µs   "
+              f"late p50 {row['late_p50_ms']:6.3f} ms  p99 {row['late_p99_ms']:6.3f} ms")
+    late_ratio = fox["late_p99_ratio"]
+    print(f"  ratio attached/without: tick p99 ×{fox['tick_p99_ratio']:.2f}, late p99 "
+          + (f"×{late_ratio:.2f}" if late_ratio is not None else "-") + f"  (MCAP {fox['mcap_bytes']} bytes)")
+    tls = results["pose_latency_tcp_vs_tls"]
+    print("pose latency robot → monitor (ZenohSink → zenoh client, µs)")
+    for name in ("tcp_direct", "tcp_router", "tls_router"):
+        row = tls[name]
+        shown = f"p50 {row['p50_us']:8.1f}  p99 {row['p99_us']:8.1f}" if row else "(nothing received)"
+        print(f"  {name:48s} {shown}")
+    if "tls_vs_tcp_p50_ratio" in tls:
+        p50, p99 = tls["tls_vs_tcp_p50_ratio"], tls["tls_vs_tcp_p99_ratio"]
+        print(f"  ratio TLS/TCP through the router: p50 ×{p50:.2f}, p99 ×{p99:.2f}")
     return 0
 
 

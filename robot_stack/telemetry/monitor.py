@@ -153,9 +153,21 @@ def _open_foxglove(options: MonitorOptions, mcap: Path | None, key: str, err: Te
     if options.foxglove is not None:
         host = options.foxglove[0]
         shown = f"[{host}]" if ":" in host else host
-        warn(f"foxglove: ws://{shown}:{fox.port} (in Foxglove or Lichtblick: Open connection → "
+        warn(f"foxglove: ws://{shown}:{fox.port} (Foxglove or Lichtblick: Open connection → "
              "Foxglove WebSocket)")
+        if not _is_loopback(host):
+            warn(f"foxglove: warning: {host} is not loopback: anyone who can reach ws://{shown}:{fox.port} "
+                 "sees the telemetry (the WebSocket has no authentication)")
     return fox
+
+
+def _is_loopback(host: str) -> bool:
+    import ipaddress
+
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 @dataclass

@@ -194,3 +194,56 @@ def test_recording_over_an_existing_mcap_is_refused(tmp_path, capsys):
     assert err.count("\n") == 1
     assert "already exists" in err
     assert path.read_bytes() == b"an earlier run"
+
+
+def test_recording_through_a_tls_router_with_a_security_file(tmp_path):
+    """`--security`: the monitor joins a TLS router with a viewer's identity and records a
+    robot that publishes through the same router; another fleet's identity is refused, exit 2."""
+    import zenoh
+
+    from robot_stack.telemetry.identity import init_identities, load_identity
+    from robot_stack.telemetry.zenoh_config import make_zenoh_config
+
+    keys, other = tmp_path / "keys", tmp_path / "other"
+    init_identities(keys, robots=["r1"], viewers=["wall"])
+    init_identities(other, viewers=["wall"])
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    path = tmp_path / "run.mcap"
+    router = zenoh.open(make_zenoh_config("router", listen=[endpoint],
+                                          identity=load_identity(keys / "router-router.security.toml")))
+    try:
+        sink = ZenohSink("r1", mode="client", listen=[], connect=[endpoint],
+                         identity=load_identity(keys / "robot-r1.security.toml"))
+        try:
+            refused = subprocess.run(
+                [sys.executable, "-m", "robot_stack", "monitor", "--connect", endpoint, "--security",
+                 str(other / "viewer-wall.security.toml"), "--duration-s", "1"],
+                capture_output=True, text=True, timeout=30, check=False)
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "robot_stack", "monitor", "--connect", endpoint, "--security",
+                 str(keys / "viewer-wall.security.toml"), "--record", str(path), "--duration-s", "1.5",
+                 "--json"],
+                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            try:
+                deadline = time.monotonic() + 15.0
+                while proc.poll() is None and time.monotonic() < deadline:
+                    for record in sample_records(t_s=time.monotonic()):
+                        sink.publish(record.TOPIC, record)
+                    time.sleep(0.01)
+                out, err = proc.communicate(timeout=10)
+            finally:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.communicate()
+        finally:
+            sink.close()
+    finally:
+        router.close()
+    assert (refused.returncode, refused.stdout) == (2, "")
+    assert refused.stderr.count("\n") == 1
+    assert "answered but refused the session" in refused.stderr
+    assert proc.returncode == 0, err
+    summary = json.loads(out)
+    assert summary["robots"]["r1"]["messages"]["pose"] > 10
+    _, messages = mcap_messages(path)
+    assert len(messages["/zenoh/robot/r1/pose"]) == summary["robots"]["r1"]["messages"]["pose"]
