@@ -80,6 +80,8 @@ ODRV, RCLAW = "firmware_interface/odrive/driver.py", "firmware_interface/robocla
 ODFB = "firmware_interface/odrive/feedback.py"
 RCODEC, SIMDRV = "firmware_interface/roboclaw/codec.py", "sim_bridge/sim_driver.py"
 LIMITS, EKF, ARTIFACT = "robot_stack/limits.py", "robot_stack/estimation/ekf.py", "robot_stack/artifact.py"
+ACCESS, SESSION = "robot_stack/telemetry/access.py", "robot_stack/telemetry/session.py"
+ACCESS_T = "tests/robot_stack/test_access.py"
 
 MUTANTS: tuple[Mutant, ...] = (
     # --- the five bugs issue 9 names ---------------------------------------------------------
@@ -315,6 +317,26 @@ MUTANTS: tuple[Mutant, ...] = (
       "                self._sync()\n                self.plant.set_wheel_speed_targets(0.0, 0.0)",
       "                self._sync()  # MUTANT", (DRIVER_T,),
       "SimMotorDriver.stop() leaves the wheels turning"),
+    # --- remote operation (issue 11): who may reach the robot -------------------------------
+    m("acl_robot_may_feed_own_inputs", ACCESS,
+      '            _rule(f"{robot}-not-own-inputs", ["put"], ["ingress"], inputs, permission="deny"),\n', "",
+      (ACCESS_T,), "the router lets a robot put on its own (or its commands') input keys"),
+    m("acl_any_sender_name", ACCESS,
+      '    return [f"{KEY_ROOT}/*/cmd/*/{role}/{user}", f"{KEY_ROOT}/*/status"]',
+      '    return [f"{KEY_ROOT}/*/cmd/**", f"{KEY_ROOT}/*/status"]  # MUTANT',
+      (ACCESS_T,), "a user may send commands under any role and name"),
+    m("acl_viewer_obstacles", ACCESS,
+      '            if role == "operator":\n                user_rules.append(',
+      '            if True:  # MUTANT\n                user_rules.append(',
+      (ACCESS_T,), "viewers may feed obstacles and the hard e-stop"),
+    m("session_refused_is_unreachable", SESSION,
+      "    if not answering:", "    if True:  # MUTANT",
+      (ACCESS_T,), "refused credentials are reported as an unreachable router (exit 1, not 2)"),
+    m("config_lan_without_tls", CONFIG,
+      "check_endpoint(endpoint, allow_non_loopback=bool(t.security) or t.insecure_lan,",
+      "check_endpoint(endpoint, allow_non_loopback=True,  # MUTANT\n                          ",
+      ("tests/robot_stack/test_config_security.py",),
+      "a robot config may listen on or connect to a LAN address without TLS or insecure_lan"),
 )
 BY_NAME = {mu.name: mu for mu in MUTANTS}
 
