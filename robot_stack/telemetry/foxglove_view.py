@@ -106,26 +106,16 @@ class _Robot:
     path_dirty: bool = False
 
 
-class _SubscribeFlag:
-    """A `foxglove.websocket.ServerListener`: runs on the server's thread, only sets a flag."""
+def _subscribe_listener(subscribed: threading.Event) -> Any:
+    """A `foxglove.websocket.ServerListener` that only sets `subscribed` (it runs on the server's
+    own thread); every other callback keeps the SDK's do-nothing default."""
+    from foxglove.websocket import ServerListener
 
-    def __init__(self) -> None:
-        self.subscribed = threading.Event()
+    class SubscribeFlag(ServerListener):
+        def on_subscribe(self, client: Any, channel: Any) -> None:
+            subscribed.set()
 
-    def on_subscribe(self, client: Any, channel: Any) -> None:
-        self.subscribed.set()
-
-    def on_unsubscribe(self, client: Any, channel: Any) -> None:
-        return None
-
-    def on_client_advertise(self, client: Any, channel: Any) -> None:
-        return None
-
-    def on_client_unadvertise(self, client: Any, client_channel_id: int) -> None:
-        return None
-
-    def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
-        return None
+    return SubscribeFlag()
 
 
 class FoxgloveView:
@@ -153,7 +143,7 @@ class FoxgloveView:
         self._fg = foxglove
         self._warn = warn or (lambda _message: None)
         self.context = foxglove.Context()
-        self._listener = _SubscribeFlag()
+        self._subscribed = threading.Event()  # a client subscribed: re-send what is latched
         self._server: Any = None
         self._mcap: Any = None
         self.recorded = 0  # messages written to the verbatim channels (what a replay reads)
@@ -183,7 +173,7 @@ class FoxgloveView:
                 try:
                     self._server = foxglove.start_server(
                         name="robot-stack monitor", host=host, port=port, context=self.context,
-                        server_listener=self._listener)  # type: ignore[arg-type]
+                        server_listener=_subscribe_listener(self._subscribed))
                 except (OSError, RuntimeError, ValueError) as exc:
                     raise UserInputError(f"--foxglove {host}:{port}: cannot listen there "
                                          f"({_reason(exc)})") from None
@@ -229,9 +219,8 @@ class FoxgloveView:
         `PATH_PERIOD_S`, and an MCAP chunk flush every `MCAP_FLUSH_PERIOD_S`."""
         now = time.monotonic()
         log_time = time.time_ns()
-        subscribed = self._listener.subscribed.is_set()
-        if subscribed or now - self._latched_s >= LATCH_PERIOD_S:
-            self._listener.subscribed.clear()
+        if self._subscribed.is_set() or now - self._latched_s >= LATCH_PERIOD_S:
+            self._subscribed.clear()
             self._latched_s = now
             for robot in self._robots.values():
                 self._send_latched(robot, log_time)
