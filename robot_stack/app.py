@@ -255,18 +255,35 @@ def run_mission(rt: Runtime, planned: list[Cell] | None = None, handle_signals: 
         with short_switch_interval(), signals:
             rt.driver.open()
             rt.driver.enable()
-            loop.publish("mission", mission_record(rt, rt.loop.clock.now(), planned or []))
+            mission = mission_record(rt, rt.loop.clock.now(), planned or [])
+            loop.publish("mission", mission)
+            open_command_channel(rt, mission)
             with frozen_heap(), realtime_loop(loop.clock):
                 return loop.run()
     finally:
         shut_down(rt)
 
 
+def open_command_channel(rt: Runtime, mission: MissionRecord) -> None:
+    """Declare the command and status queryables (`robot_stack.commands`) on the sink's zenoh
+    session, if it has one; `shut_down` undeclares them before the session closes."""
+    session = getattr(rt.sink, "session", None)
+    if session is None:
+        return
+    from robot_stack.commands import CommandChannel
+
+    rt.extras["command_channel"] = CommandChannel(session, rt.config.robot.id, rt.loop, rt.navigator, rt.grid,
+                                                  rt.sink.publish, mission)
+
+
 def shut_down(rt: Runtime) -> None:
-    """Stop, disable and close the drive, then close the sink, each step whatever the one before
-    did: a link that died mid-run (a vanished serial port raises OSError, termios.error, ...)
-    must not keep the sink's session, and so the process, alive. Never raises."""
+    """Undeclare the command channel, stop, disable and close the drive, then close the sink,
+    each step whatever the one before did: a link that died mid-run (a vanished serial port
+    raises OSError, termios.error, ...) must not keep the sink's session, and so the process,
+    alive. Never raises."""
+    channel = rt.extras.pop("command_channel", None)
     steps: tuple[tuple[str, Callable[[], None]], ...] = (
+        ("close the command channel", channel.close if channel is not None else lambda: None),
         ("stop the drive", rt.driver.stop), ("disable the drive", rt.driver.disable),
         ("close the drive", rt.driver.close), ("close telemetry", rt.sink.close))
     for what, step in steps:

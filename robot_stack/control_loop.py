@@ -19,12 +19,25 @@ is sent in a `finally`, so it also happens on KeyboardInterrupt. Telemetry is pu
 a non-blocking sink; a sink that raises is counted, never allowed to stall or stop the loop. The
 `cmd` record carries what was actually sent to the wheels (after the limiter), and zero after a
 stop.
+
+Holds (docs/safety.md, "The e-stop latch"; the command channel, `robot_stack.commands`): an
+e-stop or a pause does not end the run. `request_estop` latches an e-stop: the next tick sends
+zero to both wheels and the loop HOLDS until `request_resume`; `request_pause` decelerates
+through the limiter to zero, then holds the same way. A held tick still reads the wheels, runs
+the EKF and every feedback check (so a fault, stale feedback or a jammed wheel still ends the
+run), publishes the pose, and commands zero with `command_wheel_speeds(0, 0)`: the drive stays
+armed in closed loop, so it brakes the wheels to zero and its watchdog stays fed, and resuming
+needs no blocking `enable()`. Held time counts toward neither `max_duration_s` nor
+`max_decision_s`. Resuming re-decides from the pose the robot is at. The requests are one
+attribute store each (an immutable `HoldRequest`); the loop reads it once per tick. Each tick
+ends with one `LoopStatus` stored in `status` (one attribute swap) for the status query.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import threading
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,6 +46,7 @@ from firmware_interface.types import DriverError, DriverFault, DriverTimeout, Mo
 from robot_stack.clock import Clock
 from robot_stack.estimation.ekf import PoseEstimate, PoseEstimator
 from robot_stack.limits import SpeedLimiter
+from robot_stack.navigation.grid import Cell
 from robot_stack.navigation.metrics import ObjectiveAccumulator
 from robot_stack.navigation.trajectory import RobotParams
 from robot_stack.navigator import BlockedAction, Navigator
@@ -66,6 +80,37 @@ STAGES = ("read", "ekf", "navigate", "limit", "write", "publish")
 
 GroundTruth = Callable[[], tuple[float, float, float]]
 Outbox = list[tuple[str, Record]]  # (topic, record) of one tick, in the order they were made
+
+
+# what the loop is doing: `status.state` and the command channel's replies
+STATES = ("starting", "driving", "pausing", "paused", "estop", "stopped")
+HELD_STATES = frozenset({"pausing", "paused", "estop"})
+
+
+@dataclass(frozen=True, slots=True)
+class HoldRequest:
+    """What the command channel asked for: mode "run", "pause" or "estop" (latched until a
+    resume), its reason, and how many e-stops were requested so far: an e-stop acts (one zero
+    tick at least) even when a resume follows it before the next tick."""
+
+    mode: str
+    reason: str
+    estops: int
+
+
+@dataclass(frozen=True, slots=True)
+class LoopStatus:
+    """The loop's state after a tick, for `robot/<id>/status` (stored whole, read off-loop).
+    pose: the EKF's (x m, y m, yaw rad); cell: the cell it stands in."""
+
+    t_s: float
+    state: str
+    armed: bool
+    pose: tuple[float, float, float]
+    cell: Cell
+    goal: Cell
+    goals: tuple[Cell, ...]
+    last_stop_cause: str
 
 
 @dataclass(frozen=True)
@@ -146,6 +191,17 @@ class ControlLoop:
         self._last_tick_s: float | None = None
         self._last_decision_s = 0.0
         self._t0 = 0.0
+        # holds: written by the command channel (any thread, serialised by the lock), read by the loop
+        self._hold = HoldRequest("run", "", 0)
+        self._hold_lock = threading.Lock()
+        self._estops_acted = 0
+        self._held_since: float | None = None
+        self.held_s = 0.0  # time spent held (e-stop, pause), excluded from max_duration_s
+        self.state = "starting"
+        self.last_stop_cause = ""
+        self._pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+        self._cell: Cell = (0, 0)
+        self.status: LoopStatus | None = None
         # profile=True: per-stage compute times (s) of every tick, for bench/runtime.py
         self.stopwatch: Stopwatch = Stopwatch(STAGES) if profile else NullStopwatch()
 
@@ -170,6 +226,34 @@ class ControlLoop:
         if self._stop_request is None:
             self._stop_request = (cause, reason)
 
+    def request_estop(self, reason: str = "e-stop") -> HoldRequest:
+        """Latch an e-stop: the next tick commands zero and the loop holds until
+        `request_resume`. Safe from any thread (never from a signal handler: it takes a lock
+        shared only with the other request methods, never with the loop)."""
+        with self._hold_lock:
+            self._hold = HoldRequest("estop", reason, self._hold.estops + 1)
+            return self._hold
+
+    def request_pause(self, reason: str = "pause") -> HoldRequest:
+        """Decelerate through the limiter to zero, then hold until `request_resume`. A latched
+        e-stop stays an e-stop. Safe from any thread."""
+        with self._hold_lock:
+            current = self._hold
+            if current.mode != "estop":
+                self._hold = HoldRequest("pause", reason, current.estops)
+            return self._hold
+
+    def request_resume(self, reason: str = "resume") -> HoldRequest:
+        """Clear a latched e-stop or pause: the mission continues from the current pose.
+        Safe from any thread."""
+        with self._hold_lock:
+            self._hold = HoldRequest("run", reason, self._hold.estops)
+            return self._hold
+
+    @property
+    def hold_request(self) -> HoldRequest:
+        return self._hold
+
     # ------------------------------------------------------------------------------------------
     def run(self) -> LoopResult:
         """Run until a stop cause; always stops the wheels before returning (or re-raising a
@@ -179,6 +263,8 @@ class ControlLoop:
         self._last_decision_s = self._t0
         deadline = self._t0
         cause, reason = StopCause.EXCEPTION, "loop did not start"
+        if self.state == "starting":
+            self.state = "driving"
         self.publish("event", EventRecord(t_s=self._t0, kind="armed", reason="control loop started"))
         try:
             while True:
@@ -191,6 +277,9 @@ class ControlLoop:
                     cause, reason = stop
                     break
                 timing.ticks += 1
+                nav = self.navigator
+                self.status = LoopStatus(start, self.state, True, self._pose, self._cell, nav.goal,
+                                         tuple(nav.goals), self.last_stop_cause)
                 if self.on_tick is not None:
                     self.on_tick(self)  # part of the tick's work: its time counts
                 end = clock.now()
@@ -246,8 +335,10 @@ class ControlLoop:
     def _tick_inner(self, now: float, out: Outbox) -> tuple[StopCause, str] | None:
         """read → estimate → navigate → limit → write, as ros2_control's
         diff_drive_controller::update(); records go to `out` (published after the tick)."""
-        if now - self._t0 > self.safety.max_duration_s:
-            return StopCause.TIME_LIMIT, f"mission exceeded {self.safety.max_duration_s} s"
+        if self._held_since is None:  # held time never counts toward the mission's time limit
+            over = self._time_limit(now - self.held_s)
+            if over is not None:
+                return over
         watch = self.stopwatch
         watch.start()
         states = self.driver.read_wheel_states()
@@ -273,11 +364,16 @@ class ControlLoop:
         pose = estimate.pose
         if not all_finite((pose.x_m, pose.y_m, pose.yaw_rad, *estimate.covariance)):
             return StopCause.NON_FINITE, f"non-finite pose estimate {estimate}"
+        cell = self.navigator.cell_of(pose)
+        self._pose, self._cell = (pose.x_m, pose.y_m, pose.yaw_rad), cell
         out.append(("pose", PoseRecord(t_s=now, x_m=pose.x_m, y_m=pose.y_m, yaw_rad=pose.yaw_rad,
-                                       covariance=estimate.covariance, cell=self.navigator.cell_of(pose))))
+                                       covariance=estimate.covariance, cell=cell)))
         if self.ground_truth is not None:
             gx, gy, gyaw = self.ground_truth()
             out.append(("ground_truth", GroundTruthRecord(t_s=now, x_m=gx, y_m=gy, yaw_rad=gyaw)))
+        if self._update_hold(now, out) in HELD_STATES:
+            self._held_tick(now, out)
+            return None
 
         watch.start()
         v, w, decision = self.navigator.step(pose, now)
@@ -309,6 +405,64 @@ class ControlLoop:
         if self.timing.ticks % self.objectives_every == 0:
             out.append(("objectives", self._objectives_record(now)))
         return None
+
+    def _time_limit(self, now: float) -> tuple[StopCause, str] | None:
+        """The time-limit stop at mission time `now` (the clock less the time held), or None."""
+        if now - self._t0 > self.safety.max_duration_s:
+            return StopCause.TIME_LIMIT, f"mission exceeded {self.safety.max_duration_s} s"
+        return None
+
+    def _update_hold(self, now: float, out: Outbox) -> str:
+        """Act on the newest `HoldRequest` (one attribute read); returns the state for this tick."""
+        request = self._hold
+        if request.estops != self._estops_acted:
+            # a new e-stop: this tick holds, whatever came after it (a resume is seen next tick)
+            self._estops_acted = request.estops
+            self._enter_hold(now, "estop", f"estop: {request.reason}", out)
+        elif request.mode == "pause" and self.state == "driving":
+            self._enter_hold(now, "pausing", f"pause: {request.reason}", out)
+        elif request.mode == "run" and self.state in HELD_STATES:
+            assert self._held_since is not None
+            self.held_s += now - self._held_since
+            self._held_since = None
+            self._last_decision_s = now  # max_decision_s counts from the resume
+            self.state = "driving"
+            out.append(("event", EventRecord(t_s=now, kind="resumed", reason=f"resume: {request.reason}")))
+        return self.state
+
+    def _enter_hold(self, now: float, state: str, reason: str, out: Outbox) -> None:
+        if self._held_since is None:
+            self._held_since = now
+        self.state = state
+        self.last_stop_cause = reason
+        self.navigator.interrupt()  # the motion in progress is over; resume re-decides
+        if state == "estop":
+            self.limiter.reset()  # zero now, and a resume ramps up from zero
+        out.append(("event", EventRecord(t_s=now, kind="estop_latched" if state == "estop" else "paused",
+                                         reason=reason)))
+
+    def _held_tick(self, now: float, out: Outbox) -> None:
+        """The command of a held tick: zero (e-stop, paused), or the limiter's deceleration
+        towards zero (pausing). The drive stays armed and its watchdog fed."""
+        self._last_decision_s = now  # held time never counts toward max_decision_s
+        watch = self.stopwatch
+        watch.start()
+        wheels, twist, limited = (0.0, 0.0), (0.0, 0.0), self.last_sent != (0.0, 0.0)
+        if self.state == "pausing":
+            cmd = self.limiter(0.0, 0.0, self.period_s)
+            wheels, twist, limited = cmd.limited_wheels, cmd.limited_twist, cmd.limited
+            if max(abs(wheels[0]), abs(wheels[1])) < 1e-9:
+                wheels, self.state = (0.0, 0.0), "paused"
+                self.limiter.reset()
+        watch.lap("limit")
+        self.driver.command_wheel_speeds(*wheels)
+        watch.lap("write")
+        self.last_sent = wheels
+        out.append(("cmd", CmdRecord(t_s=now, left_rad_s=wheels[0], right_rad_s=wheels[1],
+                                     requested_left_rad_s=0.0, requested_right_rad_s=0.0, limited=limited)))
+        self.objectives.add(*twist, self.period_s)
+        if self.timing.ticks % self.objectives_every == 0:
+            out.append(("objectives", self._objectives_record(now)))
 
     def _odometry(self, states: WheelStates, now: float, out: Outbox) -> tuple[StopCause, str] | None:
         """Feed the step from the previous feedback sample to this one to the estimator, timed
@@ -354,6 +508,13 @@ class ControlLoop:
         except Exception:
             log.exception("resetting the limiter or navigator after a stop")
         now = self.clock.now()
+        self.state, self.last_stop_cause = "stopped", f"{cause.value}: {reason}"
+        try:
+            nav = self.navigator
+            self.status = LoopStatus(now, "stopped", False, self._pose, self._cell, nav.goal,
+                                     tuple(nav.goals), self.last_stop_cause)
+        except Exception:
+            log.exception("storing the final status")
         self.publish("cmd", CmdRecord(t_s=now, left_rad_s=0.0, right_rad_s=0.0, requested_left_rad_s=0.0,
                                        requested_right_rad_s=0.0, limited=True))
         kind = "goal_reached" if cause is StopCause.GOAL_REACHED else (

@@ -4,10 +4,17 @@ On each cell arrival (see `primitives`), the navigator builds the observation wi
 encoder from the estimated cell and heading, the static map and the moving-obstacle feed, asks
 the policy for an action, and hands it to the motion executor. Goals are visited in order; at
 the last one the robot comes to rest at the cell centre and `done` becomes True.
+
+New goals may be given while the mission runs (`robot_stack.commands`, the `goal` command):
+`prepare_goals` builds a `GoalUpdate` with everything expensive done (the geodesic fields), on
+the caller's thread; `offer_goals` hands it over with one attribute store; the loop thread
+takes it at the next decision (the motion in progress completes first), so nothing is locked or
+computed on the loop thread for it.
 """
 
 from __future__ import annotations
 
+import itertools
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -49,6 +56,16 @@ class NoObstacles:
 
 
 @dataclass(frozen=True)
+class GoalUpdate:
+    """New goals for a running mission, with their geodesic fields (None where the policy does
+    not observe them) computed off the loop thread. seq: increasing per navigator."""
+
+    goals: tuple[Cell, ...]
+    geodesic: tuple[NDArray[np.float64] | None, ...]
+    seq: int
+
+
+@dataclass(frozen=True)
 class Decision:
     """One policy decision, for telemetry and the mission log."""
 
@@ -87,6 +104,43 @@ class Navigator:
         self._geodesic: list[NDArray[np.float64] | None] = [
             geodesic_distance(grid, g, spec.action_set.connectivity)
             if "geodesic" in spec.observation.features else None for g in self.goals]
+        self._offered: GoalUpdate | None = None  # written by offer_goals (any thread)
+        self._applied_seq = 0
+        self._seqs = itertools.count(1)  # next() on a count is atomic: callers need no lock
+        self.goal_updates = 0
+
+    def prepare_goals(self, goals: Sequence[Cell]) -> GoalUpdate:
+        """A `GoalUpdate` for `goals` (free cells of the map, checked by the caller), with their
+        geodesic fields computed here: call it off the loop thread. Changes nothing."""
+        from robot_stack.navigation.planners import geodesic_distance
+
+        if not goals:
+            raise ValueError("a mission needs at least one goal")
+        spec = self.policy.spec
+        fields: dict[Cell, NDArray[np.float64] | None] = {}
+        for g in goals:
+            if g not in fields:
+                fields[g] = (geodesic_distance(self.grid, g, spec.action_set.connectivity)
+                             if "geodesic" in spec.observation.features else None)
+        return GoalUpdate(tuple(goals), tuple(fields[g] for g in goals), next(self._seqs))
+
+    def offer_goals(self, update: GoalUpdate) -> None:
+        """Replace the mission's goals at the next decision (newest offer wins). Safe from any
+        thread: one attribute store; the loop thread reads it once per tick."""
+        current = self._offered
+        if current is None or update.seq > current.seq:
+            self._offered = update
+
+    def _take_offer(self) -> None:
+        offered = self._offered
+        if offered is None or offered.seq <= self._applied_seq:
+            return
+        self._applied_seq = offered.seq
+        self.goals = list(offered.goals)
+        self._geodesic = list(offered.geodesic)
+        self.goal_index = 0
+        self.goal_updates += 1
+        self.executor.reopen()  # a robot coming to rest in the old last goal decides again
 
     @property
     def goal(self) -> Cell:
@@ -110,6 +164,12 @@ class Navigator:
         """Forget the motion in progress (after a stop)."""
         self.executor.abort()
 
+    def interrupt(self) -> None:
+        """Forget the motion in progress and any coming to rest in the goal (a hold: e-stop or
+        pause); the next `step` re-decides from the pose the robot is at then."""
+        self.executor.abort()
+        self.executor.reopen()
+
     def observe(self, cell: Cell, heading: int) -> Observation:
         """The policy input for the robot at (cell, heading), with the current movers."""
         movers = self.obstacles.cells()
@@ -122,6 +182,10 @@ class Navigator:
     def step(self, pose: Pose2D, t_s: float) -> tuple[float, float, Decision | None]:
         """(v m/s, ω rad/s, the decision taken this tick or None). Raises BlockedAction."""
         decision = None
+        offered = self._offered
+        if offered is not None and offered.seq > self._applied_seq and (
+                self.executor.finishing or self.executor.needs_decision(pose, t_s)):
+            self._take_offer()
         if self.executor.needs_decision(pose, t_s):
             cell, heading = self.executor.nominal_state(pose)
             while self.goal_index < len(self.goals) and cell == self.goals[self.goal_index]:

@@ -93,6 +93,11 @@ class MotionExecutor:
         return not self._segments
 
     @property
+    def finishing(self) -> bool:
+        """`finish()` was called: no more decisions (the robot is coming to rest in the goal)."""
+        return self._finishing
+
+    @property
     def finished(self) -> bool:
         """`finish()` was called and the robot has come to rest at the cell centre."""
         return self._finishing and not self._segments
@@ -178,6 +183,11 @@ class MotionExecutor:
     def abort(self) -> None:
         """Forget every segment (after a stop)."""
         self._segments.clear()
+
+    def reopen(self) -> None:
+        """Take decisions again after `finish()` (the mission got new goals, or was held): a
+        drive to the cell centre in progress completes, then `needs_decision` is True."""
+        self._finishing = False
 
     # --- tracking ---------------------------------------------------------------------------
     def command(self, pose: Pose2D, t_s: float) -> tuple[float, float]:

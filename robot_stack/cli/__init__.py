@@ -37,6 +37,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "faults": ("robot_stack.cli.faults_cmd", "the fault campaign: each fault against the runtime in HIL"),
     "keys": ("robot_stack.cli.keys_cmd", "make the CA, certificates and passwords of a fleet's sessions"),
     "router": ("robot_stack.cli.router_cmd", "a zenoh router (TLS, passwords, access control) for a fleet"),
+    "command": ("robot_stack.cli.command_cmd", "e-stop, pause, resume, give a goal to, or ask a robot's status"),  # noqa: E501
 }
 
 
