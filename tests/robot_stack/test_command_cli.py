@@ -105,6 +105,10 @@ def test_estop_latches_within_two_ticks_and_resume_reaches_the_goal(room_file: P
         assert held["last_command"]["sender"] == "operator/local"
         assert "hand in the way" in held["last_stop_cause"]
         t_received = held["last_command"]["t_s"]  # the loop's clock when the robot took the query
+        deadline = time.monotonic() + 10
+        while mission.rows[-1][0] - t_received < 0.8:  # hold past the drive's 0.5 s watchdog
+            assert time.monotonic() < deadline, "the loop stopped ticking"
+            time.sleep(0.01)
         rows_before_resume = list(mission.rows)
         assert mission.rt.loop.state == "estop"
         resume = command(endpoint, "resume")
@@ -179,7 +183,8 @@ def test_over_tls_a_viewer_is_refused_and_an_operator_changes_the_goal(room_file
     sink = ZenohSink("t1", listen=[endpoint], identity=robot_identity(identities))
     events = Events(endpoint, load_identity(identities["operator"]))
     try:
-        with Mission(room_file, sink) as mission:
+        # a long mission (three legs), so that slow commands still land mid-run
+        with Mission(room_file, sink, mission={"goals": [[6, 4], [0, 5], [6, 4]]}) as mission:
             mission.wait_moving()
             refused = command(endpoint, "estop", "not mine", security=identities["viewer"])
             assert refused.returncode == 1
