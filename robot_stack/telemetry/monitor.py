@@ -205,7 +205,7 @@ def _watch(
                 now = time.monotonic()
                 if deadline is not None and now >= deadline:
                     break
-                _drain(inbox, view, writer, fox, timeout_s=min(0.05, period))
+                _drain(inbox, view, writer, timeout_s=min(0.05, period), fox=fox)
                 if writer is not None:
                     writer.maybe_flush()
                 if fox is not None:
@@ -224,15 +224,15 @@ def _watch(
                     out.flush()
     finally:
         subscriber.undeclare()  # type: ignore[no-untyped-call]
-        _drain(inbox, view, writer, fox, timeout_s=0.0)  # what arrived before the undeclare
+        _drain(inbox, view, writer, timeout_s=0.0, fox=fox)  # what arrived before the undeclare
     return _Watched(view, time.monotonic() - started)
 
 
 def _drain(
     inbox: queue.Queue[tuple[str, bytes, float, float]], view: MonitorView,
     writer: RecordingWriter | None,
-    fox: FoxgloveView | None,
     timeout_s: float,
+    fox: FoxgloveView | None = None,
 ) -> None:
     try:
         item = inbox.get(timeout=timeout_s) if timeout_s > 0 else inbox.get_nowait()
