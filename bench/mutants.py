@@ -317,7 +317,17 @@ MUTANTS: tuple[Mutant, ...] = (
       "                self._sync()\n                self.plant.set_wheel_speed_targets(0.0, 0.0)",
       "                self._sync()  # MUTANT", (DRIVER_T,),
       "SimMotorDriver.stop() leaves the wheels turning"),
-    # --- remote operation (issue 11): who may reach the robot -------------------------------
+    # --- remote operation (issue 11): the command channel and who may reach the robot -------
+    m("loop_estop_not_latched", CL,
+      '        elif request.mode == "run" and self.state in HELD_STATES:',
+      '        elif self.state in HELD_STATES:  # MUTANT',
+      ("tests/robot_stack/test_commands.py", "tests/robot_stack/test_command_cli.py"),
+      "an e-stop stops the wheels for one tick, then the robot drives on without a resume"),
+    m("held_tick_starves_watchdog", CL,
+      '        self.driver.command_wheel_speeds(*wheels)\n        watch.lap("write")\n        self.last_sent = wheels',
+      '        self.driver.stop()  # MUTANT\n        watch.lap("write")\n        self.last_sent = wheels',
+      ("tests/robot_stack/test_commands.py", "tests/robot_stack/test_command_cli.py"),
+      "a held robot sends stop() instead of zero set-points: the drive's watchdog starves"),
     m("acl_robot_may_feed_own_inputs", ACCESS,
       '            _rule(f"{robot}-not-own-inputs", ["put"], ["ingress"], inputs, permission="deny"),\n', "",
       (ACCESS_T,), "the router lets a robot put on its own (or its commands') input keys"),
