@@ -324,7 +324,8 @@ MUTANTS: tuple[Mutant, ...] = (
       ("tests/robot_stack/test_commands.py", "tests/robot_stack/test_command_cli.py"),
       "an e-stop stops the wheels for one tick, then the robot drives on without a resume"),
     m("held_tick_starves_watchdog", CL,
-      '        self.driver.command_wheel_speeds(*wheels)\n        watch.lap("write")\n        self.last_sent = wheels',
+      '        self.driver.command_wheel_speeds(*wheels)\n        watch.lap("write")\n'
+      "        self.last_sent = wheels",
       '        self.driver.stop()  # MUTANT\n        watch.lap("write")\n        self.last_sent = wheels',
       ("tests/robot_stack/test_commands.py", "tests/robot_stack/test_command_cli.py"),
       "a held robot sends stop() instead of zero set-points: the drive's watchdog starves"),
