@@ -257,7 +257,9 @@ RECORD_TYPES: dict[str, type[Record]] = {
 
 # Event kinds the runtime emits; monitors show any string, these are the documented ones.
 EVENT_KINDS: frozenset[str] = frozenset(
-    {"armed", "goal_reached", "stopped", "fault", "estop", "disarmed", "replanned"}
+    {"armed", "goal_reached", "stopped", "fault", "estop", "disarmed", "replanned", "encoder_rejected",
+     # the command channel (robot_stack.commands) and the loop's hold
+     "command", "command_rejected", "estop_latched", "paused", "resumed"}
 )
 
 
