@@ -153,7 +153,6 @@ class FoxgloveView:
         self._latched_s = time.monotonic()
         self._flushed_s = time.monotonic()
         self._missing_maps: set[tuple[str, int]] = set()
-        self.mcap_path = mcap
         try:
             if mcap is not None:
                 if mcap.exists() and not overwrite:

@@ -24,7 +24,6 @@ from __future__ import annotations
 import contextlib
 import json
 import math
-import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -224,11 +223,11 @@ def scan_recording(path: Path, warn: Callable[[str], None] | None = None) -> Rec
 
 
 def _scan_mcap(path: Path, raw: bytes, warn: Callable[[str], None] | None) -> Recording:
-    """The verbatim channels of an MCAP recording, read record by record (a file cut short by a
-    crash gives what was written before the cut, with a note to `warn`)."""
+    """The verbatim channels of an MCAP recording, read record by record: a file cut short by a
+    crash, or damaged further on, gives what comes before the cut or the damage, with a note
+    to `warn` (a damaged chunk can hide messages after it: an MCAP's records are not lines)."""
     import io
 
-    from mcap.exceptions import McapError
     from mcap.records import Channel, Message, Metadata
     from mcap.stream_reader import StreamReader
 
@@ -236,7 +235,7 @@ def _scan_mcap(path: Path, raw: bytes, warn: Callable[[str], None] | None) -> Re
     messages: list[RecordedMessage] = []
     bad: list[tuple[int, str]] = []
     try:
-        for record in StreamReader(io.BytesIO(raw), skip_magic=False).records:
+        for record in StreamReader(io.BytesIO(raw), skip_magic=False, validate_crcs=True).records:
             if isinstance(record, Channel) and MCAP_RAW_KEY in record.metadata:
                 keys[record.id] = record.metadata[MCAP_RAW_KEY]
             elif isinstance(record, Metadata) and record.name == "robot-stack":
@@ -248,12 +247,15 @@ def _scan_mcap(path: Path, raw: bytes, warn: Callable[[str], None] | None) -> Re
                     messages.append(_verbatim(number, keys[record.channel_id], record.log_time, record.data))
                 except _BadLine as exc:
                     bad.append((number, str(exc)))
-    except (McapError, EOFError, ValueError, struct.error) as exc:
+    except UserInputError:
+        raise
+    except Exception as exc:  # a damaged file: a bad record, a corrupt zstd chunk, ...
         if not messages and not bad:
             raise UserInputError(f"{path}: not a readable MCAP recording ({type(exc).__name__}: "
                                  f"{str(exc)[:120]})") from None
         if warn is not None:
-            warn(f"{path}: the MCAP file ends early (a crash?); read {len(messages)} messages before the cut")
+            warn(f"{path}: the MCAP file ends early or is damaged ({type(exc).__name__}); read "
+                 f"{len(messages) + len(bad)} messages before that")
     if not messages:
         if bad:
             number, reason = bad[0]

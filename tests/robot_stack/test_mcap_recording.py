@@ -134,7 +134,8 @@ def test_replaying_the_mcap_gives_the_json_lines_summary(recorded, tmp_path, cap
     assert text.replace(str(path), "X") == capsys.readouterr().out.replace(str(jsonl), "X")
 
 
-def test_an_mcap_cut_short_still_replays_what_was_written(tmp_path, capsys):
+@pytest.mark.parametrize("damage", ["cut short", "corrupt chunk"])
+def test_an_mcap_cut_short_or_damaged_still_replays_what_comes_before(tmp_path, capsys, damage):
     path = tmp_path / "run.mcap"
     view = FoxgloveView(mcap=path)
     try:
@@ -151,12 +152,18 @@ def test_an_mcap_cut_short_still_replays_what_was_written(tmp_path, capsys):
         first, second = make_reader(f).get_summary().chunk_indexes
     assert first.message_end_time < second.message_start_time  # ticks 0-299, then 300-399
     cut = tmp_path / "cut.mcap"
-    # as a crash would leave it: half of the last chunk, no summary
-    cut.write_bytes(path.read_bytes()[: second.chunk_start_offset + second.chunk_length // 2])
+    data = bytearray(path.read_bytes())
+    middle = second.chunk_start_offset + second.chunk_length // 2
+    if damage == "cut short":  # as a crash would leave it: half of the last chunk, no summary
+        del data[middle:]
+    else:  # a few bytes flipped inside the last chunk: its CRC no longer matches
+        data[middle:middle + 8] = bytes(b ^ 0x5A for b in data[middle:middle + 8])
+    cut.write_bytes(bytes(data))
     assert main(["monitor", "--replay", str(cut), "--json"]) == 0
     captured = capsys.readouterr()
     assert json.loads(captured.out)["messages"] == {"loop": 300}
-    assert "ends early" in captured.err
+    assert "ends early or is damaged" in captured.err
+    assert captured.err.count("\n") == 1
 
 
 @pytest.mark.parametrize("kind", ["no raw channels", "not mcap inside", "empty after magic"])
