@@ -25,7 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     live = parser.add_argument_group("live")
     live.add_argument("--connect", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
                       help="zenoh endpoint of the runtime (default: %(default)s)")
-    live.add_argument("--robot", metavar="ID", help="only this robot id (default: every robot, robot/*/**)")
+    live.add_argument("--robot", metavar="ID",
+                      help="only this robot id (default, or '*': every robot, robot/*/**)")
     live.add_argument("--record", type=Path, metavar="FILE",
                       help="record every message: FILE.mcap as MCAP (Foxglove channels plus every zenoh key "
                       "verbatim), any other name as JSON lines (flushed every 0.25 s)")
@@ -51,6 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.robot == "*":
+        args.robot = None  # every robot: what the default already does
     if args.replay is None:
         replay_only = {"--png": args.png, "--map": args.map, "--ellipse-every": args.ellipse_every}
         for flag, value in replay_only.items():

@@ -39,8 +39,8 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     sink = ZenohSink("r1", listen=[endpoint])
     proc = subprocess.Popen(
-        [sys.executable, "-m", "robot_stack", "monitor", "--connect", endpoint, "--record", str(path),
-         "--duration-s", "1.5", "--json"],
+        [sys.executable, "-m", "robot_stack", "monitor", "--connect", endpoint, "--robot", "*",
+         "--record", str(path), "--duration-s", "1.5", "--json"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"})
     try:
