@@ -137,19 +137,20 @@ def run_monitor(options: MonitorOptions, out: TextIO | None = None, err: TextIO 
 
 def _open_foxglove(options: MonitorOptions, mcap: Path | None, key: str, err: TextIO) -> FoxgloveView:
     """The Foxglove view (server and/or MCAP); prints the server's address on `err`."""
-    try:
-        from robot_stack.telemetry.foxglove_view import FoxgloveView
-    except ModuleNotFoundError as exc:  # pragma: no cover - the monitor extra is not installed
-        raise UserInputError(f"monitor: --foxglove and --record FILE.mcap need the {exc.name!r} package "
-                             "(pip install 'robot-stack[monitor]')") from None
+    from robot_stack.telemetry.foxglove_view import FoxgloveView
 
     def warn(message: str) -> None:
         print(message, file=err, flush=True)
 
     metadata = {"format": "robot-stack-telemetry", "version": "1", "source": options.connect, "key": key,
                 "started_unix_s": repr(time.time())}
-    fox = FoxgloveView(server=options.foxglove, mcap=mcap, overwrite=options.overwrite,
-                       metadata=metadata, warn=warn)
+    try:
+        fox = FoxgloveView(server=options.foxglove, mcap=mcap, overwrite=options.overwrite,
+                           metadata=metadata, warn=warn)
+    except ModuleNotFoundError as exc:  # the monitor extra is not installed
+        package = (exc.name or "foxglove").split(".")[0]
+        raise UserInputError(f"monitor: --foxglove and --record FILE.mcap need the {package!r} package "
+                             "(pip install 'robot-stack[monitor]')") from None
     if options.foxglove is not None:
         host = options.foxglove[0]
         shown = f"[{host}]" if ":" in host else host

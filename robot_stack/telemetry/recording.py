@@ -228,8 +228,13 @@ def _scan_mcap(path: Path, raw: bytes, warn: Callable[[str], None] | None) -> Re
     to `warn` (a damaged chunk can hide messages after it: an MCAP's records are not lines)."""
     import io
 
-    from mcap.records import Channel, Message, Metadata
-    from mcap.stream_reader import StreamReader
+    try:
+        from mcap.records import Channel, Message, Metadata
+        from mcap.stream_reader import StreamReader
+    except ModuleNotFoundError as exc:  # the monitor extra is not installed
+        package = (exc.name or "mcap").split(".")[0]
+        raise UserInputError(f"{path}: an MCAP recording; reading it needs the {package!r} package "
+                             "(pip install 'robot-stack[monitor]')") from None
 
     keys: dict[int, str] = {}
     messages: list[RecordedMessage] = []

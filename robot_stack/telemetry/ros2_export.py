@@ -62,8 +62,13 @@ def export_ros2(run: RecordedRun, out: Path, *, geometry: DiffDriveGeometry | No
     Raises `UserInputError` for an `out` that exists and is not empty, a run without one pose,
     wheel or cmd message, or an unknown distro.
     """
-    from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
-    from rosbags.typesys import Stores, get_typestore
+    try:
+        from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
+        from rosbags.typesys import Stores, get_typestore
+    except ModuleNotFoundError as exc:  # the monitor extra is not installed
+        package = (exc.name or "rosbags").split(".")[0]
+        raise UserInputError(f"export-ros2 needs the {package!r} package "
+                             "(pip install 'robot-stack[monitor]')") from None
 
     if distro not in DISTROS:
         raise UserInputError(f"--distro {distro!r}: must be one of {', '.join(DISTROS)}")

@@ -221,3 +221,16 @@ def test_export_ros2_cli_smoke_in_a_subprocess(tmp_path):
     assert done.returncode == 0, done.stderr
     assert "/odom 40, /joint_states 40, /cmd_vel 40, /tf 40" in done.stdout
     assert (out / "bag.mcap").exists()
+
+
+@pytest.mark.parametrize("missing", ["rosbags", "mcap"])
+def test_without_the_monitor_extra_it_is_one_line_exit_2(tmp_path, monkeypatch, capsys, missing):
+    recording = _jsonl(tmp_path / "run.jsonl") if missing == "rosbags" else _mcap(tmp_path / "run.mcap")
+    for name in [m for m in sys.modules if m == missing or m.startswith(missing + ".")]:
+        monkeypatch.setitem(sys.modules, name, None)  # as if it were not installed
+    with pytest.raises(SystemExit) as info:
+        main(["export-ros2", str(recording), "--out", str(tmp_path / "bag")])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert f"needs the {missing!r} package (pip install 'robot-stack[monitor]')" in err

@@ -358,3 +358,14 @@ def test_an_existing_mcap_is_not_replaced(tmp_path):
     with pytest.raises(Exception, match="already exists"):
         FoxgloveView(mcap=path)
     assert path.read_bytes() == b"earlier"
+
+
+def test_without_the_monitor_extra_it_is_one_line_exit_2(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "foxglove", None)  # as if foxglove-sdk were not installed
+    with pytest.raises(SystemExit) as info:
+        main(["monitor", "--connect", f"tcp/127.0.0.1:{free_port()}", "--foxglove", "127.0.0.1:0",
+              "--duration-s", "1"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "need the 'foxglove' package (pip install 'robot-stack[monitor]')" in err
