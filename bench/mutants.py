@@ -329,6 +329,14 @@ MUTANTS: tuple[Mutant, ...] = (
       '        self.driver.stop()  # MUTANT\n        watch.lap("write")\n        self.last_sent = wheels',
       ("tests/robot_stack/test_commands.py", "tests/robot_stack/test_command_cli.py"),
       "a held robot sends stop() instead of zero set-points: the drive's watchdog starves"),
+    m("goal_prepared_on_zenoh_thread", "robot_stack/commands.py",
+      "            with self._goal_ready:\n                superseded = self._pending_goal is not None\n"
+      "                self._pending_goal = (command.cells, sender, now)\n"
+      "                self._goal_ready.notify()",
+      "            superseded = False  # MUTANT\n"
+      "            self.navigator.offer_goals(self.navigator.prepare_goals(command.cells))",
+      ("tests/robot_stack/test_commands.py",),
+      "a goal's distance fields are computed on zenoh's thread, so an e-stop waits behind them"),
     m("acl_robot_may_feed_own_inputs", ACCESS,
       '            _rule(f"{robot}-not-own-inputs", ["put"], ["ingress"], inputs, permission="deny"),\n', "",
       (ACCESS_T,), "the router lets a robot put on its own (or its commands') input keys"),

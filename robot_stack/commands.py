@@ -12,9 +12,12 @@ Keys (fixed: the router's access control is generated for exactly these):
 What zenoh's thread does per query is bounded, whatever a sender does: the key is split and
 checked; a non-e-stop command spends a token of its sender's bucket (`RATE_PER_S`, `BURST`;
 an LRU of `MAX_SENDERS` senders) before anything else; a payload over `MAX_PAYLOAD_BYTES` is
-refused from its length alone; one within it is parsed strictly (`records.loads_json`). Only a
-`goal` does real work here, off the loop thread: the geodesic fields of its cells
-(`Navigator.prepare_goals`), then one attribute store hands them to the loop. Each accepted and
+refused from its length alone; one within it is parsed strictly (`records.loads_json`). A
+`goal`'s real work, the geodesic fields of its cells (`Navigator.prepare_goals`: 0.2 ms per cell
+on a 30x30 map, 1.5 s on 2048x2048), runs on the channel's own thread (`rs-goals`), neither
+zenoh's (an e-stop must not wait behind it) nor the loop's; one attribute store then hands them
+to the loop, and a goal superseded before its turn is never computed. Fields beyond
+`MAX_GOAL_FIELD_BYTES` are refused. Each accepted and
 rejected command is published as an `EventRecord` ("command", "command_rejected"); rejections
 beyond `REJECTED_EVENTS_PER_S` are counted (`stats.events_suppressed`), not published.
 
@@ -60,6 +63,11 @@ RATE_PER_S = 5.0  # non-e-stop commands per sender and second ...
 BURST = 10  # ... with this many at once
 REJECTED_EVENTS_PER_S = 10.0  # rejection events published per second (all senders), burst as many
 MAX_SENDERS = 256  # senders whose buckets are remembered (least recently seen forgotten first)
+# A goal's distance fields (float64 per map cell and distinct goal cell) are refused beyond
+# this: 64 cells of a 30x30 map are 0.5 MiB, one cell of a 2048x2048 map is 32 MiB.
+MAX_GOAL_FIELD_BYTES = 256 * 2**20
+GOAL_THREAD = "rs-goals"
+GOAL_JOIN_S = 5.0
 
 
 class CommandRejected(Exception):
@@ -221,6 +229,11 @@ class CommandChannel:
         self._buckets = TokenBuckets(RATE_PER_S, BURST)
         self._rejection_events = TokenBuckets(REJECTED_EVENTS_PER_S, REJECTED_EVENTS_PER_S, max_keys=1)
         self._queryables: list[Any] = []
+        self._goal_ready = threading.Condition()
+        self._pending_goal: tuple[tuple[Cell, ...], str, float] | None = None
+        self._closing = False
+        self._goal_thread = threading.Thread(target=self._prepare_goals, name=GOAL_THREAD, daemon=True)
+        self._goal_thread.start()
         try:
             self._queryables.append(session.declare_queryable(f"{topic_key(robot_id, CMD_TOPIC)}/**",
                                                               self._on_command))
@@ -230,13 +243,58 @@ class CommandChannel:
             raise
 
     def close(self) -> None:
-        """Undeclare the queryables (before the session closes); later queries get no reply."""
+        """Undeclare the queryables (before the session closes; later queries get no reply),
+        then stop the goal thread (a goal still being prepared is dropped)."""
         queryables, self._queryables = self._queryables, []
         for q in queryables:
             try:
                 q.undeclare()
             except Exception:  # a session already closed took them with it
                 log.debug("undeclaring a command queryable failed", exc_info=True)
+        with self._goal_ready:
+            self._closing = True
+            self._pending_goal = None
+            self._goal_ready.notify()
+        if self._goal_thread is not threading.current_thread():
+            self._goal_thread.join(GOAL_JOIN_S)
+
+    def _field_budget_problem(self, cells: tuple[Cell, ...]) -> str:
+        """Why the goals' distance fields would not fit `MAX_GOAL_FIELD_BYTES`, or ''."""
+        if "geodesic" not in self.navigator.policy.spec.observation.features:
+            return ""
+        need = len(set(cells)) * self.grid.width * self.grid.height * 8
+        if need <= MAX_GOAL_FIELD_BYTES:
+            return ""
+        return (f"{len(set(cells))} distinct cells need {need / 2**20:.0f} MiB of distance fields on this "
+                f"{self.grid.width}x{self.grid.height} map (limit {MAX_GOAL_FIELD_BYTES // 2**20} MiB): "
+                "send fewer cells")
+
+    def _prepare_goals(self) -> None:
+        """The goal thread: the newest accepted goal's distance fields, then one attribute
+        store hands them to the loop (`Navigator.offer_goals`) and the new mission is
+        published. A goal superseded while waiting is never computed."""
+        while True:
+            with self._goal_ready:
+                while self._pending_goal is None and not self._closing:
+                    self._goal_ready.wait()
+                if self._closing:
+                    return
+                pending, self._pending_goal = self._pending_goal, None
+            assert pending is not None
+            cells, sender, _ = pending
+            try:
+                update = self.navigator.prepare_goals(cells)
+            except Exception as exc:  # checked before acceptance; this is a bug, not input
+                log.exception("preparing goals %s failed", cells)
+                self._safe_publish(EventRecord.TOPIC, EventRecord(
+                    t_s=self.loop.clock.now(), kind="command_rejected",
+                    reason=f"goal from {sender}: could not prepare {list(cells)}: {exc}"[:MAX_REASON_CHARS]))
+                continue
+            self.navigator.offer_goals(update)
+            if self.mission is not None:
+                self.mission = dataclasses.replace(self.mission, t_s=self.loop.clock.now(), goal=cells[-1],
+                                                   planned_cells=())
+                self._safe_publish(MissionRecord.TOPIC, self.mission)
 
     # ---- zenoh's thread ------------------------------------------------------------------------
 
@@ -300,19 +358,20 @@ class CommandChannel:
             state = self._state(loop.request_resume(why))
             reason = "resumed: re-deciding from the current pose"
         else:
-            try:
-                update = self.navigator.prepare_goals(command.cells)  # geodesic fields: here, not in the loop
-            except ValueError as exc:
-                self._answer(query, key, now, False, verb, sender, f"goal: {exc}")
+            budget = self._field_budget_problem(command.cells)
+            if budget:
+                self._answer(query, key, now, False, verb, sender, f"goal: {budget}")
                 return
-            self.navigator.offer_goals(update)
+            # The distance fields are computed by the channel's own thread, never zenoh's: an
+            # e-stop arriving meanwhile must not queue behind seconds of work on a large map.
+            with self._goal_ready:
+                superseded = self._pending_goal is not None
+                self._pending_goal = (command.cells, sender, now)
+                self._goal_ready.notify()
             state = self._state(loop.hold_request)
             reason = (f"goals {[list(c) for c in command.cells]} replace the mission's at the next decision"
-                      + (" (held: resume to drive)" if state != "driving" else ""))
-            if self.mission is not None:
-                last = command.cells[-1]
-                self.mission = dataclasses.replace(self.mission, t_s=now, goal=last, planned_cells=())
-                self._safe_publish(MissionRecord.TOPIC, self.mission)
+                      + (" (held: resume to drive)" if state != "driving" else "")
+                      + (" (a goal not yet in effect was superseded)" if superseded else ""))
         with self._lock:
             self.last_command = {"command": verb, "sender": sender, "t_s": now}
         self._answer(query, key, now, True, verb, sender, reason, state)

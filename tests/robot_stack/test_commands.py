@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
-from runtime_support import room_file, small_config
+from runtime_support import room_file, small_config, warm_onnxruntime
 from test_telemetry_support import free_port, warm_zenoh_runtime
 
 from robot_stack.app import Runtime, build_runtime, run_mission
@@ -37,7 +37,7 @@ from robot_stack.safety import StopCause
 from robot_stack.telemetry import CmdRecord, EventRecord, MemorySink
 from robot_stack.telemetry.zenoh_config import make_zenoh_config
 
-__all__ = ["room_file"]
+__all__ = ["room_file", "warm_onnxruntime"]  # fixtures, imported
 
 T = 0.01  # the loop period of small_config (100 Hz)
 
@@ -333,3 +333,52 @@ def test_channel_replies_once_rate_limits_and_budgets_rejection_events(room_file
     assert len(accepted_events) == channel.stats.accepted == BURST + 4
     rt.sink.close()
 
+
+
+@pytest.mark.usefixtures("_warm_zenoh", "warm_onnxruntime")
+def test_an_estop_never_waits_behind_a_goal_on_a_large_map(tmp_path: Path) -> None:
+    """The bundled policy needs a geodesic field per goal cell: 0.3-0.4 s each on a 1024x1024
+    map. Six new goals are seconds of work, done on the channel's own thread: the e-stop sent
+    right after is answered (and latched) at once, and goals that would not fit the memory
+    budget are refused before any work."""
+    import time
+
+    from robot_stack.commands import GOAL_THREAD
+    from robot_stack.navigation.presets import resolve_map
+    from robot_stack.registry import DEPLOY
+
+    grid = resolve_map("random:1024x1024:100000", 0)
+    occupied = np.asarray(grid.occupied)
+    free = [(int(x), int(y)) for y, x in zip(*np.nonzero(~occupied), strict=True)]
+    cfg = small_config(tmp_path / "unused.map", mission={"map": "random:1024x1024:100000", "map_seed": 0,
+                                                         "start": list(free[0]), "goals": [list(free[1])]},
+                       policy={"kind": "onnx", "artifact": str(DEPLOY / "policy")})
+    rt = build_runtime(cfg, clock=FakeClock(100.0), sink=MemorySink())
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with zenoh.open(make_zenoh_config("peer", [endpoint])) as robot, \
+            zenoh.open(make_zenoh_config("client", connect=[endpoint])) as operator:
+        channel = CommandChannel(robot, "t1", rt.loop, rt.navigator, rt.grid, MemorySink().publish)
+        try:
+            cells = [list(c) for c in free[1000:100_000:16_000]]  # six distinct free cells
+            goal = ask(operator, command_key("t1", "goal", "operator", "alice"),
+                       json.dumps({"cells": cells}).encode())
+            estop = ask(operator, command_key("t1", "estop", "operator", "alice"))
+            # both answered, and the e-stop latched, while the fields are still being computed
+            assert rt.navigator._offered is None
+            assert goal["accepted"]
+            assert estop["accepted"]
+            assert rt.loop.hold_request.mode == "estop"
+            deadline = time.monotonic() + 30
+            while rt.navigator._offered is None and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert rt.navigator._offered is not None
+            assert [list(c) for c in rt.navigator._offered.goals] == cells
+            too_many = [list(c) for c in free[:40]]  # 40 fields of 8 MiB: over the 256 MiB budget
+            refused = ask(operator, command_key("t1", "goal", "operator", "bob"),
+                          json.dumps({"cells": too_many}).encode())
+            assert not refused["accepted"]
+            assert "MiB of distance fields" in refused["reason"]
+        finally:
+            channel.close()
+    assert not any(t.name == GOAL_THREAD for t in __import__("threading").enumerate())
+    rt.sink.close()
