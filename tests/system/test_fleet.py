@@ -173,3 +173,43 @@ def test_three_robots_behind_one_router_each_obey_only_their_operator(tmp_path: 
         assert watched.returncode == 0, watched.stderr
         assert sorted(json.loads(watched.stdout.splitlines()[-1])["robots"]) == list(ROBOTS)
         assert all(p.poll() is None for p in robots.values())
+
+
+def test_a_router_restart_neither_stops_the_robot_nor_loses_it(tmp_path: Path) -> None:
+    """Telemetry is not a safety link: a robot whose router dies drives on, and when the router
+    comes back (same address) the robot's client session rejoins by itself."""
+    keys = tmp_path / "keys"
+    init_identities(keys, robots=["r1"], operators=["alice"])
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    config = tmp_path / "fleet.toml"
+    config.write_text((DEPLOY / "config" / "fleet-sim.toml").read_text()
+                      .replace('artifact = "../policy"', f'artifact = "{DEPLOY / "policy"}"')
+                      .replace('connect = ["tls/127.0.0.1:7448"]', f'connect = ["{endpoint}"]'))
+    router_cmd = _cli("router", "--listen", endpoint, "--security", str(keys / "router-router.security.toml"))
+    alice = str(keys / "operator-alice.security.toml")
+    status_cmd = _cli("command", "--connect", endpoint, "--security", alice, "--robot", "r1", "status",
+                      "--json")
+
+    def status() -> dict[str, Any]:
+        done = subprocess.run(status_cmd, capture_output=True, text=True, timeout=60)
+        return json.loads(done.stdout) if done.returncode == 0 else {}
+
+    with contextlib.ExitStack() as stack:
+        first = stack.enter_context(_background(router_cmd))
+        assert first.stderr is not None
+        first.stderr.readline()
+        robot = stack.enter_context(_background(_cli("run", "--config", str(config), "--security",
+                                                     str(keys / "robot-r1.security.toml"))))
+        _wait(lambda: status().get("state") == "driving", 60, "r1 driving")
+        before = status()["pose"]
+        first.terminate()
+        assert first.wait(15) == 0
+        time.sleep(1.5)
+        assert robot.poll() is None  # no router: the robot drives on
+        with _background(router_cmd) as second:
+            assert second.stderr is not None
+            second.stderr.readline()
+            _wait(lambda: status().get("state") == "driving", 30, "r1 back behind the new router")
+            after = status()["pose"]
+            assert abs(after[0] - before[0]) + abs(after[1] - before[1]) > 0.3  # it kept driving
+        assert robot.poll() is None
