@@ -1,5 +1,6 @@
-"""Support for the closed-loop system tests: a sim-firmware child process (the real CLI) and
-`robot-stack run` children on configs derived from deploy/config/hil-*.toml."""
+"""Support for the system tests: a sim-firmware child process (the real CLI), `robot-stack run`
+children on configs derived from deploy/config/hil-*.toml, and other CLI children in the
+background."""
 
 from __future__ import annotations
 
@@ -52,6 +53,22 @@ def runtime(config: Path, link: str, *args: str) -> Iterator[subprocess.Popen[st
     finally:
         if proc.poll() is None:
             proc.kill()
+        proc.communicate(timeout=10)
+
+
+@contextlib.contextmanager
+def background(cmd: list[str]) -> Iterator[subprocess.Popen[str]]:
+    """A child process with piped output; SIGTERM at the end (SIGKILL after 15 s) if still running."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        yield proc
+    finally:
+        if proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
         proc.communicate(timeout=10)
 
 

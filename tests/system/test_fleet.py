@@ -15,12 +15,13 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 import zenoh
+from hil_support import background
 
 from robot_stack.registry import DEPLOY
 from robot_stack.telemetry.identity import init_identities, load_identity
@@ -41,21 +42,6 @@ def _warm_zenoh() -> None:
 
 def _cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "robot_stack", *args]
-
-
-@contextlib.contextmanager
-def _background(cmd: list[str]) -> Iterator[subprocess.Popen[str]]:
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-        proc.communicate(timeout=10)
 
 
 class Watch:
@@ -100,10 +86,10 @@ def test_three_robots_behind_one_router_each_obey_only_their_operator(tmp_path: 
 
     router_cmd = _cli("router", "--listen", endpoint, "--security", str(keys / "router-router.security.toml"))
     with contextlib.ExitStack() as stack:
-        router = stack.enter_context(_background(router_cmd))
+        router = stack.enter_context(background(router_cmd))
         assert router.stderr is not None
         assert "listening on" in router.stderr.readline()
-        robots = {r: stack.enter_context(_background(_cli(
+        robots = {r: stack.enter_context(background(_cli(
             "run", "--config", str(config), "--robot-id", r, "--security",
             str(keys / f"robot-{r}.security.toml")))) for r in ROBOTS}
         alice = load_identity(keys / "operator-alice.security.toml")
@@ -195,10 +181,10 @@ def test_a_router_restart_neither_stops_the_robot_nor_loses_it(tmp_path: Path) -
         return json.loads(done.stdout) if done.returncode == 0 else {}
 
     with contextlib.ExitStack() as stack:
-        first = stack.enter_context(_background(router_cmd))
+        first = stack.enter_context(background(router_cmd))
         assert first.stderr is not None
         first.stderr.readline()
-        robot = stack.enter_context(_background(_cli("run", "--config", str(config), "--security",
+        robot = stack.enter_context(background(_cli("run", "--config", str(config), "--security",
                                                      str(keys / "robot-r1.security.toml"))))
         _wait(lambda: status().get("state") == "driving", 60, "r1 driving")
         before = status()["pose"]
@@ -206,7 +192,7 @@ def test_a_router_restart_neither_stops_the_robot_nor_loses_it(tmp_path: Path) -
         assert first.wait(15) == 0
         time.sleep(1.5)
         assert robot.poll() is None  # no router: the robot drives on
-        with _background(router_cmd) as second:
+        with background(router_cmd) as second:
             assert second.stderr is not None
             second.stderr.readline()
             _wait(lambda: status().get("state") == "driving", 30, "r1 back behind the new router")

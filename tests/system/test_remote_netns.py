@@ -13,7 +13,6 @@ Needs root (`ip netns add`), as CI has; skipped otherwise.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import shutil
@@ -23,6 +22,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hil_support import background
 
 from robot_stack.registry import DEPLOY
 from robot_stack.telemetry.identity import init_identities
@@ -70,21 +70,6 @@ def _in_ns(*args: str) -> list[str]:
     return ["ip", "netns", "exec", NS, *_cli(*args)]
 
 
-@contextlib.contextmanager
-def _background(cmd: list[str]) -> Iterator[subprocess.Popen[str]]:
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        yield proc
-    finally:
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-        proc.communicate(timeout=10)
-
-
 def _robot_config(tmp: Path) -> Path:
     text = (DEPLOY / "config" / "fleet-sim.toml").read_text()
     text = text.replace('artifact = "../policy"', f'artifact = "{DEPLOY / "policy"}"')
@@ -102,10 +87,10 @@ def test_an_operator_on_another_machine_watches_and_commands_over_tls(netns: str
     robot = ["run", "--config", str(_robot_config(tmp_path)), "--robot-id", "r1", "--security",
              str(keys / "robot-r1.security.toml")]
     endpoint = f"tls/{ROBOT_IP}:{PORT}"
-    with _background(_in_ns(*router)) as router_proc:
+    with background(_in_ns(*router)) as router_proc:
         assert router_proc.stderr is not None
         assert "listening on" in router_proc.stderr.readline()
-        with _background(_in_ns(*robot)) as robot_proc:
+        with background(_in_ns(*robot)) as robot_proc:
             watched = subprocess.run(_cli("monitor", "--connect", endpoint, "--robot", "r1", "--security",
                                           str(keys / "viewer-wall.security.toml"), "--duration-s", "4",
                                           "--json"), capture_output=True, text=True, timeout=60)
