@@ -65,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"robot-stack keys: CA and {len(written)} identities in {out} (every file 0600)")
         for p in written:
             print(f"  {p.name}")
-        print("keep ca.key offline; give each machine its own .security.toml and the files it names",
+        router = written[0]
+        print("keep ca.key offline; give each machine its own .security.toml and the files it names.\n"
+              f"next: robot-stack router --listen tls/HOST:7448 --security {router}  (docs/remote.md)",
               file=sys.stderr)
     return 0
