@@ -384,7 +384,8 @@ def _check(cfg: RuntimeConfig, source: str) -> None:
     for name in ("listen", "connect"):
         for endpoint in getattr(t, name):
             check_endpoint(endpoint, allow_non_loopback=bool(t.security) or t.insecure_lan,
-                           listen=name == "listen", source=f"{source}: [telemetry]")
+                           listen=name == "listen", source=f"{source}: [telemetry]",
+                           opt_out="insecure_lan = true")
     if t.security:
         _check_security(cfg, source)
     elif t.enabled:

@@ -75,8 +75,13 @@ def run(args: argparse.Namespace) -> int:
         raise UserInputError(f"--duration-s must be positive, got {args.duration_s}")
     proto = "tls" if identity is not None else "tcp"
     listen = args.listen or [f"{proto}/127.0.0.1:{DEFAULT_PORT}"]
+    if identity is None:
+        tls = [e for e in listen if not e.startswith("tcp/")]
+        if tls:
+            raise UserInputError(f"router --listen {tls[0]}: only tcp/ without --security (TLS needs the "
+                                 "router's certificate and key: --security FILE)")
     config = make_zenoh_config("router", listen, allow_non_loopback=args.insecure_lan, identity=identity,
-                               source="router --listen")
+                               source="router --listen", opt_out="--insecure-lan")
     if args.write_config is not None:
         _write_config(args.write_config, str(config))
         print(f"wrote {args.write_config} (run: zenohd -c {args.write_config})")

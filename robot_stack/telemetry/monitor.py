@@ -88,7 +88,8 @@ def run_monitor(options: MonitorOptions, out: TextIO | None = None, err: TextIO 
 
         identity = load_identity(options.security)
     config = make_zenoh_config("client", connect=[options.connect], identity=identity,
-                               allow_non_loopback=options.allow_non_loopback, source="monitor --connect")
+                               allow_non_loopback=options.allow_non_loopback, source="monitor --connect",
+                               opt_out="--allow-non-loopback")
     writer: RecordingWriter | None = None
     fox: FoxgloveView | None = None
     mcap = options.record if options.record is not None and is_mcap_path(options.record) else None

@@ -49,6 +49,7 @@ def make_zenoh_config(
     allow_non_loopback: bool = False,
     source: str = "telemetry",
     identity: Identity | None = None,
+    opt_out: str = "",
 ) -> zenoh.Config:
     """A zenoh config with scouting off and exactly the given endpoints.
 
@@ -62,6 +63,8 @@ def make_zenoh_config(
     against its dictionary file, and enforces the access control generated from its `[access]`
     roles: `telemetry.access`). Every endpoint must then be `tls/`: credentials are never sent
     over plain TCP, and non-loopback endpoints are allowed.
+    opt_out: how the caller's user allows plain TCP to another machine (`insecure_lan = true`,
+    `--allow-non-loopback`), named in the refusal.
     """
     import zenoh
 
@@ -72,9 +75,9 @@ def make_zenoh_config(
     # TLS with mutual certificates and a password is what makes another machine acceptable
     open_to_lan = allow_non_loopback or identity is not None
     for endpoint in listen:
-        check_endpoint(endpoint, allow_non_loopback=open_to_lan, listen=True, source=source)
+        check_endpoint(endpoint, allow_non_loopback=open_to_lan, listen=True, source=source, opt_out=opt_out)
     for endpoint in connect:
-        check_endpoint(endpoint, allow_non_loopback=open_to_lan, listen=False, source=source)
+        check_endpoint(endpoint, allow_non_loopback=open_to_lan, listen=False, source=source, opt_out=opt_out)
     config = zenoh.Config()
     config.insert_json5("mode", json.dumps(mode))
     config.insert_json5("scouting/multicast/enabled", "false")
@@ -110,9 +113,10 @@ def _insert_identity(config: zenoh.Config, identity: Identity) -> None:
 
 
 def check_endpoint(
-    endpoint: str, *, allow_non_loopback: bool, listen: bool, source: str = "telemetry"
+    endpoint: str, *, allow_non_loopback: bool, listen: bool, source: str = "telemetry", opt_out: str = ""
 ) -> None:
-    """Validate one `PROTO/HOST:PORT` endpoint; raises `TelemetryConfigError` naming it."""
+    """Validate one `PROTO/HOST:PORT` endpoint; raises `TelemetryConfigError` naming it (and
+    `opt_out`, the caller's way to allow plain TCP to another machine, if it has one)."""
     what = f"{source}: {'listen' if listen else 'connect'} endpoint {endpoint!r}"
     proto, sep, address = endpoint.partition("/")
     if not sep or proto not in PROTOCOLS:
@@ -140,7 +144,8 @@ def check_endpoint(
         # A host name could resolve anywhere; only literal loopback addresses are accepted.
         loopback = False
     if not loopback:
+        alternative = f", or {opt_out} on a network you trust" if opt_out else ""
         raise TelemetryConfigError(
             f"{what}: {host} is not a loopback address: another machine needs TLS and authentication "
-            "(a security file: docs/remote.md), or insecure_lan = true on a network you trust"
+            f"(a security file: docs/remote.md){alternative}"
         )

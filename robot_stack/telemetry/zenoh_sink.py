@@ -77,7 +77,7 @@ class ZenohSink:
 
         self.robot_id = check_robot_id(robot_id)
         config = make_zenoh_config(mode, listen, connect, allow_non_loopback=allow_non_loopback,
-                                   identity=identity, source=source)
+                                   identity=identity, source=source, opt_out="insecure_lan = true")
         self._queue = DropOldestQueue(queue_size)  # validates before anything is opened
         try:
             self._session: zenoh.Session = open_session(

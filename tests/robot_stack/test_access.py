@@ -231,6 +231,7 @@ def test_router_cli_serves_the_fleet_and_stops_on_sigterm(keys: Path) -> None:
 
 @pytest.mark.parametrize(("args", "problem"), [
     (["--listen", "tcp/192.168.1.20:7448"], "not a loopback address: another machine needs TLS"),
+    (["--listen", "tls/127.0.0.1:7448"], "only tcp/ without --security"),
     (["--security", "{keys}/operator-alice.security.toml"], "is a operator's identity"),
     (["--security", "{keys}/router-router.security.toml", "--listen", "tcp/127.0.0.1:7448"],
      "every endpoint must be tls/HOST:PORT"),

@@ -40,6 +40,7 @@ CLIENT = 'mode = "client"\nlisten = []\n'
 
 @pytest.mark.parametrize(("telemetry", "problem"), [
     ('listen = ["tcp/192.168.1.20:7447"]', "192.168.1.20 is not a loopback address: another machine needs"),
+    ('listen = ["tcp/192.168.1.20:7447"]', "or insecure_lan = true on a network you trust"),
     (CLIENT + 'connect = ["tcp/10.0.0.5:7448"]', "10.0.0.5 is not a loopback address"),
     (CLIENT + 'connect = ["tls/127.0.0.1:7448"]', "a tls/ endpoint needs this robot's identity"),
     ('security = "{keys}/robot-r1.security.toml"', 'connects to a router as a client: set mode = "client"'),
