@@ -10,6 +10,10 @@ The default is deny; each identity is allowed exactly what its role needs:
 | operator `U` | `robot/*/obstacles`, `robot/*/estop` | `robot/**` | `robot/*/cmd/*/operator/U`, status | - |
 | viewer `V` | nothing | `robot/**` | `robot/*/cmd/*/viewer/V`, status | - |
 
+A subject is a user name *and* the common name of its certificate: a session holding alice's
+password but bob's certificate (both signed by the fleet's CA) matches no subject, so it may do
+nothing.
+
 A robot's inputs are `robot/R/cmd/*/**` (commands; `robot/R/cmd` itself is its wheel-command
 telemetry), `robot/R/obstacles` and `robot/R/estop`. So:
 - a robot publishes under its own id only: it cannot forge another robot's pose or feed its own
@@ -82,7 +86,9 @@ def acl_config(access: Access) -> dict[str, Any]:
 
     def grant(user: str, user_rules: list[dict[str, Any]]) -> None:
         rules.extend(user_rules)
-        subjects.append({"id": f"user-{user}", "usernames": [user]})
+        # both: the password of `user` and a certificate issued to `user` (its common name), so
+        # one stolen secret of an identity is not enough
+        subjects.append({"id": f"user-{user}", "usernames": [user], "cert_common_names": [user]})
         policies.append({"rules": [r["id"] for r in user_rules], "subjects": [f"user-{user}"]})
 
     for robot in access.robots:

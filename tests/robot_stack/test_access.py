@@ -152,6 +152,20 @@ def test_commands_carry_an_authenticated_sender(fleet: Fleet) -> None:
         assert fleet.ask(who, key) == [], key
 
 
+def test_a_password_works_only_with_its_own_certificate(fleet: Fleet, keys: Path) -> None:
+    import dataclasses
+
+    alice, bob = identity(keys, "alice"), identity(keys, "bob")
+    mixed = dataclasses.replace(alice, certificate=bob.certificate, private_key=bob.private_key)
+    with zenoh.open(make_zenoh_config("client", connect=[fleet.endpoint], identity=mixed)) as session:
+        time.sleep(0.3)
+        session.put("robot/r1/obstacles", b"alice-password-bob-certificate")
+        replies = session.get("robot/r1/cmd/estop/operator/alice", payload=b"{}", timeout=1.0)
+        assert [r for r in replies if r.ok is not None] == []
+        settle()
+    assert b"alice-password-bob-certificate" not in fleet.got("r1", "robot/r1/obstacles")
+
+
 def test_everyone_may_ask_status_but_robots_answer_only_their_own(fleet: Fleet) -> None:
     assert fleet.ask("bob", "robot/r2/status") == [b"r2 heard robot/r2/status"]
     assert fleet.ask("alice", "robot/r1/status") == [b"r1 heard robot/r1/status"]
