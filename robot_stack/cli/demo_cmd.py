@@ -39,6 +39,7 @@ Table 8. Watch it live from another terminal:
 examples:
   robot-stack demo
   robot-stack demo --protocol roboclaw-serial --json --png run.png
+  robot-stack demo --env paper-env1          # the paper's 20x20 environment, (0,0) → (19,19)
   robot-stack demo --policy lattice --no-telemetry
 """
 
@@ -73,6 +74,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-telemetry", action="store_true", help="do not open the zenoh session")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated plant's noise")
+    parser.add_argument(
+        "--env",
+        choices=ENVS,
+        help="one of the paper's two environments (Table 8 has a row for each), from its preset start to "
+        "its preset goal (default: the config's mission, paper-env2 (0,0) → (28,28))",
+    )
+
+
+ENVS = ("paper-env1", "paper-env2")
+
+
+def with_env(cfg: Any, env: str | None) -> Any:
+    """The config's mission replaced by paper environment `env` (its map, start and goal, facing
+    +x), or the config as it is when `env` is None."""
+    if env is None:
+        return cfg
+    from robot_stack.navigation.presets import resolve_map
+
+    grid = resolve_map(env, cfg.mission.map_seed)
+    mission = dataclasses.replace(cfg.mission, map=env, start=grid.start, goals=(grid.goal,),
+                                  start_yaw_deg=0.0)
+    return dataclasses.replace(cfg, mission=mission)
 
 
 class Progress:
@@ -126,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(config_path)
     if (cfg.driver.kind == "odrive-can") != (args.protocol == "odrive-can"):
         raise UserInputError(f"{config_path}: [driver] kind is {cfg.driver.kind!r}, not {args.protocol!r}")
-    cfg = apply_overrides(cfg, None, args.policy)
+    cfg = with_env(apply_overrides(cfg, None, args.policy), args.env)
     t_wall = time.monotonic()
     # Telemetry first: if the port is taken, say so before starting anything else.
     try:

@@ -62,17 +62,33 @@ def test_busy_telemetry_port_is_reported_clearly(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("env", ["paper-env1", "paper-env2"])
 @pytest.mark.parametrize("protocol", ["odrive-can", "roboclaw-serial"])
-def test_full_demo_on_paper_env2(tmp_path: Path, protocol: str) -> None:
-    """The README's main command: (0,0) → (28,28) on paper-env2 with the bundled policy."""
+def test_full_demo_on_both_paper_envs(tmp_path: Path, protocol: str, env: str) -> None:
+    """The README's main command (paper-env2, (0,0) → (28,28)) and the paper's other environment
+    (paper-env1, (0,0) → (19,19)) with the bundled policy: the two rows of the paper's Table 8."""
     png = tmp_path / "demo.png"
-    proc = demo("--protocol", protocol, "--json", "--png", str(png), "--no-telemetry", timeout_s=300)
+    proc = demo("--protocol", protocol, "--env", env, "--json", "--png", str(png), "--no-telemetry",
+                timeout_s=300)
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     assert summary["reached_goal"] is True
     assert abs(summary["distance_error_pct"]) < 10
     assert summary["ekf_final_error_m"] < 0.2
     assert summary["wall_s"] < 120
+    assert summary["map"] == env
+
+
+def test_env_replaces_the_mission_with_the_presets_start_and_goal() -> None:
+    from robot_stack.cli.demo_cmd import with_env
+    from robot_stack.config import load_config
+    from robot_stack.registry import DEPLOY, HIL_CONFIGS
+
+    cfg = load_config(DEPLOY / "config" / HIL_CONFIGS["odrive-can"])
+    assert with_env(cfg, None) is cfg
+    env1 = with_env(cfg, "paper-env1").mission
+    assert (env1.map, env1.start, env1.goals, env1.start_yaw_deg) == ("paper-env1", (0, 0), ((19, 19),), 0.0)
+    assert with_env(cfg, "paper-env2").mission.goals == ((28, 28),)
 
 
 def test_ctrl_c_stops_the_robot_and_leaves_no_process_behind(tmp_path: Path) -> None:
