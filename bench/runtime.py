@@ -5,7 +5,8 @@
    over python-can's slcan interface on the pty, for --seconds (default 60). Measured in a child
    process that never imports torch: per-tick compute of each stage (read, EKF, navigate =
    observation + policy + primitive, limiter, write, publish to a real ZenohSink), the observation
-   and the policy call at each decision, the whole tick, the loop period jitter |T − 10 ms|,
+   and the policy call at each decision, the whole tick (and split: ticks with a policy decision
+   and the others, since a decision's cost is what pushes the p99), the loop period jitter |T − 10 ms|,
    overruns, and the runtime's resident memory.
 2. The same mission with the in-process simulated drive in one thread (fake clock): the runtime's
    own compute per stage, without link threads or another process competing for the CPU.
@@ -68,7 +69,15 @@ def hil_part(seconds: float) -> dict[str, Any]:
             sim_firmware("odrive-can", Path(tmp) / "gt.jsonl", Path(tmp)) as fw:
         cfg = apply_overrides(cfg, fw.link, None)
         sink = ZenohSink(cfg.robot.id, listen=("tcp/127.0.0.1:0",), queue_size=cfg.telemetry.queue_size)
-        rt = build_runtime(cfg, sink=sink, profile=True)
+        decided: list[bool] = []  # per completed tick: did the policy decide in it?
+        seen = [0]
+
+        def on_tick(loop: Any) -> None:
+            n = loop.navigator.decisions
+            decided.append(n != seen[0])
+            seen[0] = n
+
+        rt = build_runtime(cfg, sink=sink, profile=True, on_tick=on_tick)
         collections: list[tuple[int, float]] = []  # (generation, s) of each automatic collection
         started: list[float] = []
 
@@ -88,11 +97,18 @@ def hil_part(seconds: float) -> dict[str, Any]:
         loop = rt.loop
         stages = loop.stopwatch.stages
         periods = np.asarray(loop.timing.periods_s)
+        # compute_s and `decided` get one entry per completed tick (on_tick runs inside the tick,
+        # before its compute time is appended); both keep the newest, so align them from the end
+        compute = np.asarray(loop.timing.compute_s)
+        flags = np.asarray(decided[-len(compute):], dtype=bool) if len(compute) else np.zeros(0, bool)
         return {
             "stop_cause": str(result.cause), "duration_s": result.duration_s, "ticks": result.ticks,
             "overruns": result.overruns, "deadline_misses": result.deadline_misses,
             "goals_reached": rt.navigator.goal_index, "decisions": result.decisions,
             "tick_compute": us(loop.timing.compute_s),
+            "tick_compute_decision": us(compute[flags]) if flags.any() else None,
+            "tick_compute_other": us(compute[~flags]) if (~flags).any() else None,
+            "decision_ticks": int(flags.sum()),
             "stages": {name: us(v) for name, v in stages.items()},
             "observation": us(rt.navigator.observe_s), "policy_act": us(rt.navigator.act_s),
             "period_jitter": us(np.abs(periods - loop.period_s)),
@@ -258,6 +274,11 @@ def main() -> int:
     for name, st in rows:
         print(f"  {name:<14}{st['p50_us']:>10.1f}{st['p99_us']:>10.1f}{st['max_us']:>10.1f}")
     print("  (* at decisions only; 'navigate' includes them on those ticks)   target: tick p99 < 1000 µs")
+    for label, key in (("decision ticks", "tick_compute_decision"), ("other ticks", "tick_compute_other")):
+        st = h.get(key)
+        if st is not None:
+            print(f"  {label:<14}{st['p50_us']:>10.1f}{st['p99_us']:>10.1f}{st['max_us']:>10.1f}"
+                  f"   ({st['n']} ticks)")
     j = h["period_jitter"]
     print(f"  period: mean {h['period_mean_ms']:.3f} ms, jitter |T-10 ms| p50 {j['p50_us']:.0f} µs, "
           f"p99 {j['p99_us']:.0f} µs, max {j['max_us']:.0f} µs; overruns {h['overruns']} "
