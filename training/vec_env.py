@@ -5,8 +5,10 @@ checks collisions and goals, computes rewards and encodes N observations without
 over environments. Finished episodes reset automatically; `StepResult.next_obs` holds the true
 last observation of a finished episode and `StepResult.obs` the first observation of the next.
 
-Dynamics of one step: the movers take a random-walk step first (never onto the robot, the goal
-or a static obstacle), then the robot's action is applied (`robot_stack.navigation.actions`).
+Dynamics of one step: the movers take a random-walk step first, then the robot's action is
+applied (`robot_stack.navigation.actions`). The movers are `robot_stack.navigation.moving`'s model,
+the one the runtime's simulated feed steps too (its docstring has the rules: stay 1/5, never onto
+the robot, the goal or a static obstacle, placed away from the start).
 A move into a wall, the map edge or a mover is a collision: the robot stays and the episode
 ends. Reaching the goal ends it as a success; `max_steps` truncates it (Table 2: 200).
 """
@@ -20,12 +22,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robot_stack.navigation.actions import get_action_set, step_cells
+from robot_stack.navigation.moving import MovingObstaclesBatch
 from robot_stack.navigation.observation import ObservationSpec, encode
 from training import maps
 from training.geodesic import batched_geodesic
 from training.rewards import RewardWeights, reward, weights_for
-
-_STEPS4 = np.array([(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)], dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -127,11 +128,18 @@ class VecGridEnv:
         self.goal = np.zeros((n_envs, 2), dtype=np.int64)
         self.heading = np.zeros(n_envs, dtype=np.int64)
         self.steps = np.zeros(n_envs, dtype=np.int64)
-        self.movers = np.zeros((n_envs, config.moving, 2), dtype=np.int64)
+        # The movers read `self.occupied` by reference, so maps swapped in at a reset are theirs too.
+        self._movers = MovingObstaclesBatch(self.occupied, np.zeros((n_envs, config.moving, 2), np.int64),
+                                            keep_clear=np.zeros((n_envs, 1, 2), np.int64))
         self.start = np.zeros((n_envs, 2), dtype=np.int64)
         self.map_ids = np.zeros(n_envs, dtype=np.int64)
         self.episode_count = np.zeros(n_envs, dtype=np.int64)  # resets so far, per copy
         self.done = np.zeros(n_envs, dtype=bool)  # finished and frozen (auto_reset=False only)
+
+    @property
+    def movers(self) -> NDArray[np.int64]:
+        """(N, K, 2) mover cells (x, y)."""
+        return self._movers.positions
 
     @staticmethod
     def action_table(name: str) -> dict[str, Any]:
@@ -207,35 +215,12 @@ class VecGridEnv:
         raise RuntimeError(f"could not sample reachable start/goal pairs on {c.map!r}")
 
     def _place_movers(self, idx: NDArray[np.int64]) -> None:
-        k = self.config.moving
-        placed = np.zeros((idx.size, k), dtype=bool)
-        for _ in range(100):
-            cand = np.stack([self.rng.integers(0, self.width, (idx.size, k)),
-                             self.rng.integers(0, self.height, (idx.size, k))], axis=2)
-            ok = ~self.occupied[idx[:, None], cand[..., 1], cand[..., 0]]
-            # Keep clear of the start's neighbourhood and the goal so no episode is lost at t = 0.
-            ok &= np.abs(cand - self.start[idx, None, :]).max(axis=2) > 1
-            ok &= np.any(cand != self.goal[idx, None, :], axis=2)
-            new = ok & ~placed
-            self.movers[idx] = np.where(new[..., None], cand, self.movers[idx])
-            placed |= new
-            if placed.all():
-                return
-        # A crowded map: stragglers keep their previous cell (they still move from there).
+        """New movers for the copies `idx`: clear of the start's neighbourhood and the goal."""
+        self._movers.place(idx, self.rng, avoid=self.start[idx, None, :], keep_clear=self.goal[idx, None, :])
 
     def _move_movers(self) -> None:
-        if not self.config.moving:
-            return
-        step = _STEPS4[self.rng.integers(0, 5, size=self.movers.shape[:2])]
-        cand = self.movers + step
-        inside = (cand[..., 0] >= 0) & (cand[..., 0] < self.width) & (cand[..., 1] >= 0) & \
-            (cand[..., 1] < self.height)
-        cx = np.minimum(np.maximum(cand[..., 0], 0), self.width - 1)
-        cy = np.minimum(np.maximum(cand[..., 1], 0), self.height - 1)
-        rows = np.arange(self.n)[:, None]
-        ok = inside & ~self.occupied[rows, cy, cx]
-        ok &= np.any(cand != self.xy[:, None, :], axis=2) & np.any(cand != self.goal[:, None, :], axis=2)
-        self.movers = np.where(ok[..., None], cand, self.movers)
+        if self.config.moving:
+            self._movers.step(self.xy, self.rng)
 
     # -- stepping -------------------------------------------------------------------------
     def observe(self) -> NDArray[np.float32]:

@@ -55,8 +55,7 @@ def test_theta_star_is_valid_and_between_euclid_and_astar(case: tuple[GridMap, C
 def test_replanning_reaches_the_goal_among_movers() -> None:
     grid = make_preset("paper-env2")
     rng = np.random.default_rng(7)
-    movers = MovingObstacles.spawn(grid.occupied, 15, rng, avoid=[(0, 0)], keep_clear=[(28, 28)],
-                                   move_prob=0.7)
+    movers = MovingObstacles.spawn(grid.occupied, 15, rng, avoid=[(0, 0)], keep_clear=[(28, 28)])
     planner = ReplanningAStar(grid, (28, 28), 8)
     cell = (0, 0)
     for _ in range(300):
