@@ -44,7 +44,7 @@ MAX_DRIVE_WATCHDOG_S = 2.0             # a dead runtime's wheels turn at most th
 ROBOCLAW_MIN_FEEDBACK_TIMEOUT_S = 0.02  # two of the RoboClaw driver's 10 ms encoder polls
 MIN_CELL_SIZE_M = 0.05                 # smaller cells than this make a room a few robot-lengths wide
 MAX_CELL_SIZE_M = 10.0
-MAX_MOVERS = 256                       # movers step one by one against each other: O(k²) a decision
+MAX_MOVERS = 256                       # simulated movers (training's model: all step at once)
 MAX_CAN_BITRATE = 1_000_000            # classic CAN (CANSimple is classic CAN)
 OBSTACLE_SOURCES = ("none", "simulated", "topic")
 
