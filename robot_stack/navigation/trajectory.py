@@ -247,28 +247,100 @@ def cells_to_trajectory(grid: GridMap, path: Sequence[Cell], params: RobotParams
 
 def _sample(segments: list[Segment], total_s: float, pose0: tuple[float, float, float],
             dt: float) -> Trajectory:
+    """Sample `segments` every `dt` seconds from 0, plus a last sample at `total_s`.
+
+    The segments are in time order, each starting where the one before ended (as
+    `cells_to_trajectory` builds them). A sample belongs to the last segment that starts at or
+    before it, so each segment holds a contiguous run of samples: one `searchsorted` of the
+    segment starts into the sample times gives the runs, `np.repeat` spreads each segment's
+    constants over its run, and one elementwise formula evaluates all the profiles at once
+    (in groups of whole segments of about `_SAMPLE_CHUNK` samples, so the temporaries stay
+    small). Linear in samples + segments: ~60 ms for the 634,000 samples of a 4,927-cell maze
+    path, where the earlier sampler, which built full-length masks for every segment
+    (samples × segments), took 10 s for a 4,787-cell one (issue 12; figures in
+    docs/navigation.md). The constants are the float expressions `Profile.evaluate` uses,
+    computed the same way, so the arrays equal the per-segment evaluation's bit for bit
+    (tests/navigation/test_trajectory_sampling.py against that sampler, kept in
+    bench/trajectory.py). Past a segment's end its clipped profile gives its exact end pose at
+    rest (the last samples, or a gap before a later segment); samples before the first segment
+    keep `pose0` at rest.
+    """
     n = math.floor(total_s / dt + 1e-9) + 1
     t = np.arange(n, dtype=np.float64) * dt
     if total_s - t[-1] > 1e-9:
         t = np.append(t, total_s)
+    if not segments:
+        zero = np.zeros_like(t)
+        return Trajectory(t, np.full_like(t, pose0[0]), np.full_like(t, pose0[1]), np.full_like(t, pose0[2]),
+                          zero, zero.copy(), zero.copy(), zero.copy(), tuple(segments))
+    # Per segment, in Python floats exactly as Profile.evaluate computes them: start t0, end t1,
+    # ramp a, ramp time ta, ta + tc, duration, peak, amount, 0.5·a, 0.5·a·ta² (distance at the
+    # end of the ramp up), start pose, cos/sin of its yaw (straight) or the turn's sign
+    # (rotation, sin 0), and whether it is a rotation.
+    rows = []
+    for seg in segments:
+        p = seg.profile
+        sx, sy, syaw = seg.pose0
+        rotate = seg.kind is SegmentKind.ROTATE
+        if rotate:
+            cos_or_sign, sin_ = (1.0 if seg.amount >= 0 else -1.0), 0.0
+        else:
+            cos_or_sign, sin_ = math.cos(syaw), math.sin(syaw)
+        rows.append((seg.t0_s, seg.t0_s + seg.duration_s, p.accel, p.t_accel_s, p.t_accel_s + p.t_cruise_s,
+                     p.duration_s, p.peak, p.amount, 0.5 * p.accel, 0.5 * p.accel * p.t_accel_s ** 2,
+                     sx, sy, syaw, cos_or_sign, sin_, float(rotate)))
+    table = np.array(rows, dtype=np.float64).T.copy()  # a row per constant, a column per segment
+    # Segment k holds the samples from the first with t >= t0_k to the next segment's first: each
+    # sample belongs to the last segment starting at or before it (the last one holds every later
+    # sample). Samples before the first segment stay at pose0, at rest.
+    bounds = np.append(np.searchsorted(t, table[0], side="left"), len(t))
+    counts = np.diff(bounds)
     x, y, yaw = np.full_like(t, pose0[0]), np.full_like(t, pose0[1]), np.full_like(t, pose0[2])
     v, w, a, alpha = (np.zeros_like(t) for _ in range(4))
-    for seg in segments:
-        # Each sample belongs to the piece whose [t0, t1) holds it; the last sample takes the end pose.
-        t1 = seg.t0_s + seg.duration_s
-        m = (t >= seg.t0_s) & ((t < t1) | (seg is segments[-1]))
-        s, sp, acc = seg.profile.evaluate(t[m] - seg.t0_s)
-        sx, sy, syaw = seg.pose0
-        if seg.kind is SegmentKind.ROTATE:
-            sign = 1.0 if seg.amount >= 0 else -1.0
-            x[m], y[m], yaw[m], w[m], alpha[m] = sx, sy, syaw + sign * s, sign * sp, sign * acc
-        else:
-            x[m], y[m], yaw[m] = sx + s * math.cos(syaw), sy + s * math.sin(syaw), syaw
-            v[m], a[m] = sp, acc
-        later = t >= t1
-        if seg.kind is SegmentKind.ROTATE:
-            x[later], y[later], yaw[later] = sx, sy, syaw + seg.amount
-        else:
-            x[later], y[later] = sx + seg.amount * math.cos(syaw), sy + seg.amount * math.sin(syaw)
-            yaw[later] = syaw
+    last_from = int(bounds[-2])  # the last segment's first sample
+    k = 0
+    while k < len(segments):  # groups of whole segments of about _SAMPLE_CHUNK samples: small temporaries
+        k_end = int(np.searchsorted(bounds, bounds[k] + _SAMPLE_CHUNK, side="left"))
+        k_end = min(max(k_end, k + 1), len(segments))
+        lo, hi = int(bounds[k]), int(bounds[k_end])
+        if hi > lo:
+            cols = np.repeat(table[:, k:k_end], counts[k:k_end], axis=1)
+            parts = _evaluate(cols, t[lo:hi], last_from - lo)
+            for arr, part in zip((x, y, yaw, v, w, a, alpha), parts, strict=True):
+                arr[lo:hi] = part
+        k = k_end
     return Trajectory(t, x, y, yaw, v, w, a, alpha, tuple(segments))
+
+
+_SAMPLE_CHUNK = 1 << 13
+
+
+def _evaluate(cols: NDArray[np.float64], t: NDArray[np.float64],
+              last_from: int) -> tuple[NDArray[np.float64], ...]:
+    """(x, y, yaw, v, w, a, alpha) at times `t`: column i of `cols` holds the constants of sample
+    i's segment; samples from index `last_from` on are in the trajectory's last segment."""
+    t0, t1, acc_max, ta, ta_tc, dur, peak, amount, half_a, s_ramp, sx, sy, syaw, c, sn, rot = cols
+    rotating = rot == 1.0
+    # Profile.evaluate, elementwise with each sample's own segment constants.
+    tau = np.clip(t - t0, 0.0, dur)
+    ramp_up = tau < ta
+    cruise = (tau >= ta) & (tau < ta_tc)
+    down = ~(ramp_up | cruise)
+    td = np.maximum(dur - tau, 0.0)
+    s = np.where(ramp_up, half_a * tau ** 2,
+                 np.where(cruise, s_ramp + peak * (tau - ta), amount - half_a * td ** 2))
+    sp = np.where(ramp_up, acc_max * tau, np.where(cruise, peak, acc_max * td))
+    acc = np.where(ramp_up, acc_max, np.where(cruise, 0.0, -acc_max))
+    acc = np.where(down & (td <= 0.0), 0.0, acc)
+    # At or past its segment's end tau is clipped to the duration, where s is exactly the amount
+    # and the speed 0, so the pose is the exact end pose without a special case.
+    x = np.where(rotating, sx, sx + s * c)
+    y = np.where(rotating, sy, sy + s * sn)
+    yaw = np.where(rotating, syaw + c * s, syaw)
+    v, a = np.where(rotating, 0.0, sp), np.where(rotating, 0.0, acc)
+    w, alpha = np.where(rotating, c * sp, 0.0), np.where(rotating, c * acc, 0.0)
+    # A sample past the end of a segment that is not the last (in a gap before the next one) is
+    # at rest with rates +0.0, as no segment claims it (a right turn's -1 · 0 would be -0.0).
+    gap = np.flatnonzero(t[:last_from] >= t1[:last_from])
+    w[gap] = alpha[gap] = 0.0
+    return x, y, yaw, v, w, a, alpha
