@@ -19,7 +19,7 @@ the package. On a seeded maze (`maze`, a depth-first "recursive backtracker" maz
    ratio compares like with like). It checks all three print the same JSON but `plan_time_ms`.
 
 Exit 1 if the arrays or the CLI outputs differ. Defaults: the 512×512 maze with corridors of 3 and
-seed 2, whose path (4,925 cells) is the closest of seeds 0–5 to the issue's 4,787 cells.
+seed 2, whose path (4,927 cells) is the closest of seeds 0–5 to the issue's 4,787 cells.
 """
 
 from __future__ import annotations

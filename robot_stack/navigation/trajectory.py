@@ -255,7 +255,7 @@ def _sample(segments: list[Segment], total_s: float, pose0: tuple[float, float, 
     segment starts into the sample times gives the runs, `np.repeat` spreads each segment's
     constants over its run, and one elementwise formula evaluates all the profiles at once
     (in groups of whole segments of about `_SAMPLE_CHUNK` samples, so the temporaries stay
-    small). Linear in samples + segments: ~60 ms for the 634,000 samples of a 4,927-cell maze
+    small). Linear in samples + segments: ~40 ms for the 634,000 samples of a 4,927-cell maze
     path, where the earlier sampler, which built full-length masks for every segment
     (samples × segments), took 10 s for a 4,787-cell one (issue 12; figures in
     docs/navigation.md). The constants are the float expressions `Profile.evaluate` uses,
@@ -295,8 +295,10 @@ def _sample(segments: list[Segment], total_s: float, pose0: tuple[float, float, 
     # sample). Samples before the first segment stay at pose0, at rest.
     bounds = np.append(np.searchsorted(t, table[0], side="left"), len(t))
     counts = np.diff(bounds)
-    x, y, yaw = np.full_like(t, pose0[0]), np.full_like(t, pose0[1]), np.full_like(t, pose0[2])
-    v, w, a, alpha = (np.zeros_like(t) for _ in range(4))
+    x, y, yaw, v, w, a, alpha = (np.empty_like(t) for _ in range(7))
+    first = int(bounds[0])
+    x[:first], y[:first], yaw[:first] = pose0
+    v[:first] = w[:first] = a[:first] = alpha[:first] = 0.0
     last_from = int(bounds[-2])  # the last segment's first sample
     k = 0
     while k < len(segments):  # groups of whole segments of about _SAMPLE_CHUNK samples: small temporaries
