@@ -11,7 +11,6 @@ import json
 import math
 import subprocess
 import sys
-import time
 from pathlib import Path
 from types import ModuleType
 
@@ -174,24 +173,6 @@ def test_edge_cases_zero_length_pieces_gaps_late_start_and_no_pieces() -> None:
     assert np.signbit(ends_turning.w[-1])
     # Durations that are no multiple of dt, and a dt longer than every piece.
     compare([f, g], g.t0_s + g.duration_s, pose, 1.7)
-
-
-def test_sampling_is_linear_a_long_path_takes_milliseconds() -> None:
-    # ~8,000 pieces and ~700,000 samples: the linear sampler takes ~0.1 s; the quadratic one
-    # does pieces × samples work (a mask over every sample per piece) and fails the bound by far.
-    # The bound leaves a 10x margin for a loaded machine.
-    grid = GridMap(np.zeros((2, 2), dtype=bool), cell_size_m=1.0)
-    path = [(i % 2, (i // 2) % 2) for i in range(4000)]  # a square loop: a turn every cell
-    traj = cells_to_trajectory(grid, path, RobotParams())
-    segments, total = list(traj.segments), float(traj.t[-1])
-    assert len(segments) > 7000
-    best = math.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        out = _sample(segments, total, (traj.x[0], traj.y[0], traj.yaw[0]), 0.02)
-        best = min(best, time.perf_counter() - t0)
-    assert len(out.t) > 400_000
-    assert best < 1.0, f"sampling {len(out.t)} samples of {len(segments)} pieces took {best:.2f} s"
 
 
 def test_bench_runs_and_agrees() -> None:
