@@ -23,8 +23,12 @@ import threading
 import time
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING, Any
 
 from robot_stack.errors import UserInputError
+
+if TYPE_CHECKING:
+    from robot_stack.telemetry.identity import Identity
 
 log = logging.getLogger(__name__)
 
@@ -102,11 +106,11 @@ def _write_config(path: Path, text: str) -> None:
         f.write(json.dumps(json.loads(text), indent=2) + "\n")
 
 
-def _serve(config: object, listen: list[str], identity: object, duration_s: float | None) -> int:
-    from robot_stack.telemetry.identity import Identity
+def _serve(config: Any, listen: list[str], identity: Identity | None,  # config: a zenoh.Config
+           duration_s: float | None) -> int:
     from robot_stack.telemetry.session import open_session
 
-    session = open_session(config, what="router")  # type: ignore[arg-type]
+    session = open_session(config, what="router")
     stop = threading.Event()
 
     def handler(_signum: int, _frame: FrameType | None) -> None:
@@ -114,7 +118,7 @@ def _serve(config: object, listen: list[str], identity: object, duration_s: floa
 
     previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        if isinstance(identity, Identity) and identity.access is not None:
+        if identity is not None and identity.access is not None:
             a = identity.access
             guard = (f"TLS with client certificates, passwords, access control for {len(a.robots)} robots, "
                      f"{len(a.operators)} operators, {len(a.viewers)} viewers")

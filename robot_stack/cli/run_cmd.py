@@ -49,10 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def apply_overrides(cfg: Any, link: str | None, policy: str | None, robot_id: str | None = None,
                     security: str | None = None) -> Any:
-    """The config with the command line's --link / --policy / --robot-id / --security applied
-    (and checked again: a bad --robot-id is one line naming it, exit 2)."""
-    from robot_stack.config import revalidate
-
+    """The config with the command line's --link / --policy / --robot-id / --security applied.
+    Not checked again: a caller that overrides the id or the security file passes the result
+    to `config.revalidate` (as `run` does)."""
     driver = cfg.driver
     if link:
         driver = dataclasses.replace(driver, odrive=dataclasses.replace(driver.odrive, channel=link),
@@ -63,9 +62,7 @@ def apply_overrides(cfg: Any, link: str | None, policy: str | None, robot_id: st
     if security is not None:
         # a path on the command line is relative to where the command runs, not to the config
         telemetry = dataclasses.replace(telemetry, security=str(Path(security).resolve()))
-    cfg = dataclasses.replace(cfg, driver=driver, policy=pol, robot=robot, telemetry=telemetry)
-    return revalidate(cfg) if (robot_id is not None or security is not None) else cfg
-
+    return dataclasses.replace(cfg, driver=driver, policy=pol, robot=robot, telemetry=telemetry)
 
 
 def result_dict(result: Any) -> dict[str, Any]:

@@ -30,18 +30,27 @@ if TYPE_CHECKING:
 PROBE_TIMEOUT_S = 1.0
 
 
+class SessionOpenError(UserInputError):
+    """zenoh could not open a session that connects nowhere (a listen port in use, a bad TLS
+    file); `reason` is zenoh's own, without its source location."""
+
+    def __init__(self, what: str, reason: str) -> None:
+        super().__init__(f"{what}: cannot open a zenoh session: {reason}")
+        self.reason = reason
+
+
 def open_session(config: zenoh.Config, *, connect: Sequence[str] = (), what: str = "telemetry",
                  timeout_s: float = 3.0, security: Path | None = None) -> zenoh.Session:
     """`zenoh.open(config)`, then (with connect endpoints) wait up to `timeout_s` until the
     session has a router or peer. Raises `Unreachable` or `UserInputError` (module docstring);
-    zenoh errors without connect endpoints (a listen port in use) are `UserInputError`."""
+    zenoh errors without connect endpoints (a listen port in use) are `SessionOpenError`."""
     import zenoh
 
     try:
         session = zenoh.open(config)
     except zenoh.ZError as exc:
         if not connect:
-            raise UserInputError(f"{what}: cannot open a zenoh session: {_reason(exc)}") from None
+            raise SessionOpenError(what, _reason(exc)) from None
         raise diagnose(connect, what, security) from None
     if connect:
         deadline = time.monotonic() + timeout_s
@@ -85,10 +94,11 @@ def _tcp_answers(endpoint: str) -> bool:
     if proto not in ("tcp", "tls"):
         return False
     address = address.split("?")[0].split("#")[0]
+    from robot_stack.telemetry.zenoh_config import bare_host
+
     host, _, port = address.rpartition(":")
-    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
     try:
-        with socket.create_connection((host, int(port)), timeout=PROBE_TIMEOUT_S):
+        with socket.create_connection((bare_host(host), int(port)), timeout=PROBE_TIMEOUT_S):
             return True
     except (OSError, ValueError):
         return False

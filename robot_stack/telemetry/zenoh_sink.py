@@ -72,8 +72,7 @@ class ZenohSink:
         latch_period_s: float = 1.0,
         close_timeout_s: float = 2.0,
     ) -> None:
-
-        from robot_stack.telemetry.session import open_session
+        from robot_stack.telemetry.session import SessionOpenError, open_session
 
         self.robot_id = check_robot_id(robot_id)
         config = make_zenoh_config(mode, listen, connect, allow_non_loopback=allow_non_loopback,
@@ -83,13 +82,10 @@ class ZenohSink:
             self._session: zenoh.Session = open_session(
                 config, connect=connect, what=source, timeout_s=connect_timeout_s,
                 security=identity.source if identity is not None else None)
-        except UserInputError as exc:
-            if connect:
-                raise
+        except SessionOpenError as exc:
             where = ", ".join(f"listen {e}" for e in listen)
-            reason = str(exc).rpartition(": ")[2]
             raise TelemetryOpenError(
-                f"{source}: cannot open a zenoh {mode} session ({where}): {reason} "
+                f"{source}: cannot open a zenoh {mode} session ({where}): {exc.reason} "
                 "(is another robot-stack run/demo using that port?)"
             ) from None
         self._latched_topics = frozenset(latched_topics)
