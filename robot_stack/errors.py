@@ -20,3 +20,12 @@ class Unreachable(RobotStackError):
     """Nothing answers at an address we must connect to (a router not started yet, a cable out):
     a runtime failure, not bad input. The CLI prints the message as one line and exits 1, so a
     service manager retries."""
+
+
+def missing_extra(exc: ModuleNotFoundError, what: str, package: str,
+                  extra: str = "monitor") -> UserInputError:
+    """The one-line error for `what` ("export-ros2 needs", "monitor: --foxglove ... need") when
+    an optional package of `extra` is not installed: names the missing top-level package (or
+    `package` when the error does not say) and the install."""
+    package = (exc.name or package).split(".")[0]
+    return UserInputError(f"{what} the {package!r} package (pip install 'robot-stack[{extra}]')")

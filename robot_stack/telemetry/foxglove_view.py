@@ -34,8 +34,6 @@ map and planned path on its next `tick` (and every `LATCH_PERIOD_S`).
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
 import json
 import math
 import threading
@@ -285,17 +283,15 @@ class FoxgloveView:
     # ---- messages ---------------------------------------------------------------------------
 
     def _pose(self, robot_id: str, robot: _Robot, record: PoseRecord, log_time: int) -> None:
-        from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Vector3
+        from foxglove.messages import FrameTransform, FrameTransforms, Vector3
 
         if not all(math.isfinite(v) for v in (record.x_m, record.y_m, record.yaw_rad)):
             return  # a viewer cannot place a NaN pose; the verbatim channel still has it
         robot.pose.log(self._pose_in_frame(record.x_m, record.y_m, record.yaw_rad, log_time),
                        log_time=log_time)
-        qz, qw = math.sin(record.yaw_rad / 2.0), math.cos(record.yaw_rad / 2.0)
         transform = FrameTransform(
             timestamp=_stamp(log_time), parent_frame_id=MAP_FRAME, child_frame_id=base_link(robot_id),
-            translation=Vector3(x=record.x_m, y=record.y_m, z=0.0),
-            rotation=Quaternion(x=0.0, y=0.0, z=qz, w=qw))
+            translation=Vector3(x=record.x_m, y=record.y_m, z=0.0), rotation=_yaw_quaternion(record.yaw_rad))
         self._tf.log(FrameTransforms(transforms=[transform]), log_time=log_time)
         last = robot.path[-1] if robot.path else None
         if last is None or math.hypot(record.x_m - last[0], record.y_m - last[1]) >= PATH_STEP_M:
@@ -324,12 +320,12 @@ class FoxgloveView:
             self._send_latched(robot, log_time)
 
     def _resolve(self, mission: MissionRecord) -> GridMap | None:
-        from robot_stack.navigation.presets import resolve_map
+        from robot_stack.telemetry.replay import mission_map
 
         if not mission.map_spec:
             return None
         try:
-            grid = resolve_map(mission.map_spec, mission.map_seed)
+            return mission_map(mission)  # where the robot's config places it
         except UserInputError as exc:
             spec = (mission.map_spec, mission.map_seed)
             if spec not in self._missing_maps:
@@ -337,9 +333,6 @@ class FoxgloveView:
                 self._warn(f"foxglove: the map of robot {mission.robot_id!r} is not available here ({exc}); "
                            "showing it without a map")
             return None
-        # The robot's config places the map: show it where the robot believes it is.
-        return dataclasses.replace(grid, cell_size_m=mission.cell_size_m,
-                                   origin_xy_m=(mission.origin_x_m, mission.origin_y_m))
 
     def _grid(self, grid: GridMap, mission: MissionRecord, log_time: int) -> Any:
         import numpy as np
@@ -401,11 +394,16 @@ class FoxgloveView:
         return PoseInFrame(timestamp=_stamp(log_time), frame_id=MAP_FRAME, pose=_pose(x, y, yaw))
 
 
-def _pose(x: float, y: float, yaw: float) -> Any:
-    from foxglove.messages import Pose, Quaternion, Vector3
+def _yaw_quaternion(yaw: float) -> Any:
+    from foxglove.messages import Quaternion
 
-    return Pose(position=Vector3(x=x, y=y, z=0.0),
-                orientation=Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0)))
+    return Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2.0), w=math.cos(yaw / 2.0))
+
+
+def _pose(x: float, y: float, yaw: float) -> Any:
+    from foxglove.messages import Pose, Vector3
+
+    return Pose(position=Vector3(x=x, y=y, z=0.0), orientation=_yaw_quaternion(yaw))
 
 
 def _stamp(log_time_ns: int) -> Any:
@@ -425,23 +423,19 @@ def parse_address(text: str, *, allow_non_loopback: bool) -> tuple[str, int]:
     Raises `UserInputError` for a malformed address, a port out of range, or a host that is not
     a literal loopback address unless `allow_non_loopback` (as `--connect` does: the view has no
     authentication, so it stays on this machine unless the user says otherwise)."""
-    import ipaddress
+    from robot_stack.telemetry.zenoh_config import bare_host, is_loopback_host
 
     where = f"monitor --foxglove {text!r}"
     host, sep, port_text = text.rpartition(":")
     if not sep or not host:
         raise UserInputError(f"{where}: expected HOST:PORT, e.g. {DEFAULT_HOST}:{DEFAULT_PORT}")
-    bare = host[1:-1] if host.startswith("[") and host.endswith("]") else host
     try:
         port = int(port_text)
     except ValueError:
         raise UserInputError(f"{where}: port {port_text!r} is not a number") from None
     if not 0 <= port <= 65535:
         raise UserInputError(f"{where}: port {port} is out of range")
-    if not allow_non_loopback:
-        with contextlib.suppress(ValueError):
-            if ipaddress.ip_address(bare).is_loopback:
-                return bare, port
+    if not (allow_non_loopback or is_loopback_host(host)):
         raise UserInputError(f"{where}: {host} is not a loopback address (use 127.0.0.1, or pass "
                              "--allow-non-loopback: the view has no authentication)")
-    return bare, port
+    return bare_host(host), port

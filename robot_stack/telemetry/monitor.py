@@ -27,13 +27,13 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any, TextIO
 
-from robot_stack.errors import Unreachable, UserInputError
+from robot_stack.errors import Unreachable, missing_extra
 from robot_stack.telemetry.keys import check_robot_id, subscription_key
 from robot_stack.telemetry.recording import RecordingWriter
 from robot_stack.telemetry.records import TelemetryDecodeError, loads_json, strict_jsonable
 from robot_stack.telemetry.session import open_session
 from robot_stack.telemetry.view import CLEAR_HOME, MonitorView
-from robot_stack.telemetry.zenoh_config import DEFAULT_ENDPOINT, make_zenoh_config
+from robot_stack.telemetry.zenoh_config import DEFAULT_ENDPOINT, is_loopback_host, make_zenoh_config
 
 if TYPE_CHECKING:
     import zenoh
@@ -149,27 +149,16 @@ def _open_foxglove(options: MonitorOptions, mcap: Path | None, key: str, err: Te
         fox = FoxgloveView(server=options.foxglove, mcap=mcap, overwrite=options.overwrite,
                            metadata=metadata, warn=warn)
     except ModuleNotFoundError as exc:  # the monitor extra is not installed
-        package = (exc.name or "foxglove").split(".")[0]
-        raise UserInputError(f"monitor: --foxglove and --record FILE.mcap need the {package!r} package "
-                             "(pip install 'robot-stack[monitor]')") from None
+        raise missing_extra(exc, "monitor: --foxglove and --record FILE.mcap need", "foxglove") from None
     if options.foxglove is not None:
         host = options.foxglove[0]
         shown = f"[{host}]" if ":" in host else host
         warn(f"foxglove: ws://{shown}:{fox.port} (Foxglove or Lichtblick: Open connection → "
              "Foxglove WebSocket)")
-        if not _is_loopback(host):
+        if not is_loopback_host(host):
             warn(f"foxglove: warning: {host} is not loopback: anyone who can reach ws://{shown}:{fox.port} "
                  "sees the telemetry (the WebSocket has no authentication)")
     return fox
-
-
-def _is_loopback(host: str) -> bool:
-    import ipaddress
-
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 @dataclass

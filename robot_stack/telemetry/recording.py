@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
-from robot_stack.errors import UserInputError
+from robot_stack.errors import UserInputError, missing_extra
 from robot_stack.telemetry.records import TelemetryDecodeError, loads_json
 
 FORMAT = "robot-stack-telemetry"
@@ -232,9 +232,7 @@ def _scan_mcap(path: Path, raw: bytes, warn: Callable[[str], None] | None) -> Re
         from mcap.records import Channel, Message, Metadata
         from mcap.stream_reader import StreamReader
     except ModuleNotFoundError as exc:  # the monitor extra is not installed
-        package = (exc.name or "mcap").split(".")[0]
-        raise UserInputError(f"{path}: an MCAP recording; reading it needs the {package!r} package "
-                             "(pip install 'robot-stack[monitor]')") from None
+        raise missing_extra(exc, f"{path}: an MCAP recording; reading it needs", "mcap") from None
 
     keys: dict[int, str] = {}
     messages: list[RecordedMessage] = []

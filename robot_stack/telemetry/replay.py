@@ -186,19 +186,29 @@ def resolve_run_map(run: RecordedRun, spec: str | None, warn: Callable[[str], No
     mission = run.mission
     if spec is not None:
         grid = resolve_map(spec, mission.map_seed if mission else 0)
-    elif mission is not None and mission.map_spec:
-        try:
-            grid = resolve_map(mission.map_spec, mission.map_seed)
-        except UserInputError as exc:
-            warn(f"replay: the recorded map is not available here ({exc}); plotting without it")
-            return None
-    else:
+        return placed(grid, mission) if mission is not None else grid
+    if mission is None or not mission.map_spec:
         return None
-    if mission is not None:
-        # The robot's config places the map; draw it where the robot believed it was.
-        grid = dataclasses.replace(grid, cell_size_m=mission.cell_size_m,
-                                   origin_xy_m=(mission.origin_x_m, mission.origin_y_m))
-    return grid
+    try:
+        return mission_map(mission)
+    except UserInputError as exc:
+        warn(f"replay: the recorded map is not available here ({exc}); plotting without it")
+        return None
+
+
+def placed(grid: GridMap, mission: MissionRecord) -> GridMap:
+    """`grid` with the cell size and origin the robot's config gave it (the mission record):
+    drawn where the robot believed it was."""
+    return dataclasses.replace(grid, cell_size_m=mission.cell_size_m,
+                               origin_xy_m=(mission.origin_x_m, mission.origin_y_m))
+
+
+def mission_map(mission: MissionRecord) -> GridMap:
+    """The map a mission record names, placed as the robot placed it; raises UserInputError
+    when its spec (a preset, `random:...` or a file) cannot be resolved on this machine."""
+    from robot_stack.navigation.presets import resolve_map
+
+    return placed(resolve_map(mission.map_spec, mission.map_seed), mission)
 
 
 def plot_run(run: RecordedRun, png: Path, grid: GridMap | None, ellipse_every: int | None = None) -> None:

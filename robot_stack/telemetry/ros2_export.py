@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from robot_stack.errors import UserInputError
+from robot_stack.errors import UserInputError, missing_extra
 from robot_stack.kinematics import DiffDriveGeometry, forward
 from robot_stack.telemetry.records import WheelsRecord
 from robot_stack.telemetry.replay import RecordedRun
@@ -66,9 +66,7 @@ def export_ros2(run: RecordedRun, out: Path, *, geometry: DiffDriveGeometry | No
         from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
         from rosbags.typesys import Stores, get_typestore
     except ModuleNotFoundError as exc:  # the monitor extra is not installed
-        package = (exc.name or "rosbags").split(".")[0]
-        raise UserInputError(f"export-ros2 needs the {package!r} package "
-                             "(pip install 'robot-stack[monitor]')") from None
+        raise missing_extra(exc, "export-ros2 needs", "rosbags") from None
 
     if distro not in DISTROS:
         raise UserInputError(f"--distro {distro!r}: must be one of {', '.join(DISTROS)}")

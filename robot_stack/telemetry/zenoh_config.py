@@ -112,6 +112,20 @@ def _insert_identity(config: zenoh.Config, identity: Identity) -> None:
         config.insert_json5("access_control", json.dumps(acl_config(identity.access)))
 
 
+def bare_host(host: str) -> str:
+    """`host` without the brackets of an IPv6 literal (`[::1]` → `::1`)."""
+    return host[1:-1] if host.startswith("[") and host.endswith("]") else host
+
+
+def is_loopback_host(host: str) -> bool:
+    """Whether `host` (bracketed IPv6 allowed) is a literal loopback address. A host name is
+    not: it could resolve anywhere."""
+    try:
+        return ipaddress.ip_address(bare_host(host)).is_loopback
+    except ValueError:
+        return False
+
+
 def check_endpoint(
     endpoint: str, *, allow_non_loopback: bool, listen: bool, source: str = "telemetry", opt_out: str = ""
 ) -> None:
@@ -137,13 +151,7 @@ def check_endpoint(
         raise TelemetryConfigError(f"{what}: port {port} is out of range")
     if allow_non_loopback:
         return
-    bare = host[1:-1] if host.startswith("[") and host.endswith("]") else host
-    try:
-        loopback = ipaddress.ip_address(bare).is_loopback
-    except ValueError:
-        # A host name could resolve anywhere; only literal loopback addresses are accepted.
-        loopback = False
-    if not loopback:
+    if not is_loopback_host(host):
         alternative = f", or {opt_out} on a network you trust" if opt_out else ""
         raise TelemetryConfigError(
             f"{what}: {host} is not a loopback address: another machine needs TLS and authentication "
