@@ -83,8 +83,6 @@ class Navigator:
 
     def __init__(self, grid: GridMap, goals: Sequence[Cell], policy: Policy, executor: MotionExecutor,
                  obstacles: ObstacleFeed | None = None) -> None:
-        from robot_stack.navigation.planners import geodesic_distance
-
         if not goals:
             raise ValueError("a mission needs at least one goal")
         self.grid = grid
@@ -99,11 +97,8 @@ class Navigator:
         # compute time (s) of each decision's observation and policy call (bench/runtime.py)
         self.observe_s: deque[float] = deque(maxlen=10_000)
         self.act_s: deque[float] = deque(maxlen=10_000)
-        spec = policy.spec
         self._occupied = np.asarray(grid.occupied)
-        self._geodesic: list[NDArray[np.float64] | None] = [
-            geodesic_distance(grid, g, spec.action_set.connectivity)
-            if "geodesic" in spec.observation.features else None for g in self.goals]
+        self._geodesic = self._geodesic_fields(self.goals)
         self._offered: GoalUpdate | None = None  # written by offer_goals (any thread)
         self._applied_seq = 0
         self._seqs = itertools.count(1)  # next() on a count is atomic: callers need no lock
@@ -112,17 +107,21 @@ class Navigator:
     def prepare_goals(self, goals: Sequence[Cell]) -> GoalUpdate:
         """A `GoalUpdate` for `goals` (free cells of the map, checked by the caller), with their
         geodesic fields computed here: call it off the loop thread. Changes nothing."""
-        from robot_stack.navigation.planners import geodesic_distance
-
         if not goals:
             raise ValueError("a mission needs at least one goal")
+        return GoalUpdate(tuple(goals), tuple(self._geodesic_fields(goals)), next(self._seqs))
+
+    def _geodesic_fields(self, goals: Sequence[Cell]) -> list[NDArray[np.float64] | None]:
+        """Per goal, its geodesic distance field if the policy observes one (else None); each
+        distinct cell's field is computed once."""
+        from robot_stack.navigation.planners import geodesic_distance
+
         spec = self.policy.spec
-        fields: dict[Cell, NDArray[np.float64] | None] = {}
-        for g in goals:
-            if g not in fields:
-                fields[g] = (geodesic_distance(self.grid, g, spec.action_set.connectivity)
-                             if "geodesic" in spec.observation.features else None)
-        return GoalUpdate(tuple(goals), tuple(fields[g] for g in goals), next(self._seqs))
+        if "geodesic" not in spec.observation.features:
+            return [None] * len(goals)
+        connectivity = spec.action_set.connectivity
+        fields = {g: geodesic_distance(self.grid, g, connectivity) for g in dict.fromkeys(goals)}
+        return [fields[g] for g in goals]
 
     def offer_goals(self, update: GoalUpdate) -> None:
         """Replace the mission's goals at the next decision (newest offer wins). Safe from any
