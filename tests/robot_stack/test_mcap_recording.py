@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 from test_foxglove_view import mcap_messages
-from test_telemetry_support import free_port, sample_records, warm_zenoh_runtime
+from test_telemetry_support import free_port, publish_until_exit, warm_zenoh_runtime
 
 from robot_stack.cli import main
 from robot_stack.telemetry.foxglove_view import FoxgloveView
@@ -43,22 +43,18 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
          "--record", str(path), "--duration-s", "1.5", "--json"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    started, sent_bad = time.monotonic(), False
+
+    def bad_poses_once() -> None:
+        nonlocal sent_bad
+        if not sent_bad and path.exists() and time.monotonic() > started + 1.0:
+            for payload in BAD_POSES:
+                sink.session.put("robot/r1/pose", payload)
+            sent_bad = True
+
     try:
-        deadline = time.monotonic() + 10.0
-        sent_bad = False
-        while proc.poll() is None and time.monotonic() < deadline:
-            for record in sample_records(t_s=time.monotonic()):
-                sink.publish(record.TOPIC, record)
-            if not sent_bad and path.exists() and time.monotonic() > deadline - 9.0:
-                for payload in BAD_POSES:
-                    sink.session.put("robot/r1/pose", payload)
-                sent_bad = True
-            time.sleep(0.01)
-        out, err = proc.communicate(timeout=10)
+        out, err = publish_until_exit(proc, sink, 10.0, each=bad_poses_once)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
         sink.close()
     assert proc.returncode == 0, err
     assert err == ""
@@ -231,17 +227,7 @@ def test_recording_through_a_tls_router_with_a_security_file(tmp_path):
                  str(keys / "viewer-wall.security.toml"), "--record", str(path), "--duration-s", "1.5",
                  "--json"],
                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            try:
-                deadline = time.monotonic() + 15.0
-                while proc.poll() is None and time.monotonic() < deadline:
-                    for record in sample_records(t_s=time.monotonic()):
-                        sink.publish(record.TOPIC, record)
-                    time.sleep(0.01)
-                out, err = proc.communicate(timeout=10)
-            finally:
-                if proc.poll() is None:
-                    proc.kill()
-                    proc.communicate()
+            out, err = publish_until_exit(proc, sink, 15.0)
         finally:
             sink.close()
     finally:

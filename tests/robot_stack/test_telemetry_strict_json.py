@@ -8,11 +8,10 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
-from test_telemetry_support import free_port, sample_records, warm_zenoh_runtime
+from test_telemetry_support import free_port, publish_until_exit, warm_zenoh_runtime
 
 from robot_stack.cli import main
 from robot_stack.errors import UserInputError
@@ -190,19 +189,13 @@ def test_live_monitor_survives_a_hostile_publisher_and_records_strict_json(tmp_p
          "--duration-s", "2.5", "--json", "--record", str(record)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    def hostile_poses() -> None:
+        for number in HOSTILE_NUMBERS:
+            sink.session.put("robot/r1/pose", _pose_text(number))
+
     try:
-        deadline = time.monotonic() + 15.0
-        while proc.poll() is None and time.monotonic() < deadline:
-            for number in HOSTILE_NUMBERS:
-                sink.session.put("robot/r1/pose", _pose_text(number))
-            for good in sample_records(t_s=time.monotonic()):
-                sink.publish(good.TOPIC, good)
-            time.sleep(0.02)
-        out, err = proc.communicate(timeout=15)
+        out, err = publish_until_exit(proc, sink, 15.0, each=hostile_poses, period_s=0.02, communicate_s=15.0)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
         sink.close()
     assert proc.returncode == 0, err
     assert "Traceback" not in err

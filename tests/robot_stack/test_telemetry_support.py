@@ -5,9 +5,11 @@ a real subscriber session, and the zenoh runtime warm-up."""
 from __future__ import annotations
 
 import socket
+import subprocess
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import zenoh
 
@@ -142,3 +144,24 @@ def test_samples_cover_every_topic_once():
 
     topics = [r.TOPIC for r in sample_records()]
     assert sorted(topics) == sorted(RECORD_TYPES)
+
+
+def publish_until_exit(proc: subprocess.Popen[str], sink: Any, timeout_s: float, *,
+                       each: Callable[[], None] | None = None, period_s: float = 0.01,
+                       communicate_s: float = 10.0) -> tuple[str, str]:
+    """Publish `sample_records` on `sink` (after calling `each`, if given) every `period_s`
+    until `proc` (a monitor child) exits or `timeout_s` passes; returns its (stdout, stderr).
+    A child still running at the end is killed."""
+    try:
+        deadline = time.monotonic() + timeout_s
+        while proc.poll() is None and time.monotonic() < deadline:
+            if each is not None:
+                each()
+            for record in sample_records(t_s=time.monotonic()):
+                sink.publish(record.TOPIC, record)
+            time.sleep(period_s)
+        return proc.communicate(timeout=communicate_s)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
