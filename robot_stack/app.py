@@ -35,7 +35,7 @@ from robot_stack.kinematics import DiffDriveGeometry, Pose2D
 from robot_stack.limits import SpeedLimiter, TwistLimits
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.trajectory import RobotParams
-from robot_stack.navigator import Navigator, NoObstacles, ObstacleFeed
+from robot_stack.navigator import Navigator, NavigatorBase, NoObstacles, ObstacleFeed
 from robot_stack.policy import Policy
 from robot_stack.primitives import MotionExecutor
 from robot_stack.realtime import frozen_heap, realtime_loop, short_switch_interval, stop_on_signals
@@ -43,6 +43,8 @@ from robot_stack.registry import DRIVERS, POLICIES, DriverContext
 from robot_stack.safety import StopCause
 from robot_stack.telemetry.records import MissionRecord
 from robot_stack.telemetry.sink import NullSink, TelemetrySink
+from robot_stack.tracking import MotionLimits, TrajectoryTracker
+from robot_stack.tracking_navigator import TrackingNavigator
 
 log = logging.getLogger(__name__)
 
@@ -156,6 +158,21 @@ class SimulatedObstacles:
         self._movers.step(robot_cell, self._rng)
 
 
+def build_navigator(cfg: RuntimeConfig, grid: GridMap, policy: Policy, obstacles: ObstacleFeed, start: Pose2D,
+                    hold_s: float, threaded: bool) -> NavigatorBase:
+    """The [motion] executor's navigator: "tracker" plans the policy's decisions as one reference
+    trajectory under the limiter's bounds and tracks it; "cell" tracks one primitive a decision.
+    threaded: decisions taken while driving run off the loop thread (a real-time clock)."""
+    r, goals = cfg.robot, cfg.mission.goals
+    if cfg.motion.executor == "cell":
+        executor = MotionExecutor(grid, cfg.motion.params(r, hold_s=hold_s))
+        return Navigator(grid, goals, policy, executor, obstacles)
+    limits = MotionLimits(r.max_linear_speed_m_s, r.max_linear_accel_m_s2, r.max_angular_speed_rad_s,
+                          r.max_angular_accel_rad_s2)
+    tracker = TrajectoryTracker(limits, cfg.motion.gains(), start)
+    return TrackingNavigator(grid, goals, policy, tracker, obstacles, hold_s=hold_s, threaded=threaded)
+
+
 def build_obstacles(cfg: RuntimeConfig, grid: GridMap, sink: TelemetrySink) -> ObstacleFeed:
     m = cfg.mission
     if m.obstacle_source == "simulated" and m.moving_obstacles > 0:
@@ -184,7 +201,7 @@ class Runtime:
     driver: MotorDriver
     sink: TelemetrySink
     loop: ControlLoop
-    navigator: Navigator
+    navigator: NavigatorBase
     context: DriverContext
     extras: dict[str, Any] = field(default_factory=dict)
 
@@ -204,8 +221,8 @@ def build_runtime(cfg: RuntimeConfig, *, clock: Clock | None = None, sink: Telem
         geometry, limits = geometry_of(cfg), twist_limits_of(cfg)
         r, e = cfg.robot, cfg.ekf
         hold_s = grid.cell_size_m / r.max_linear_speed_m_s  # "stay" lasts one cell's drive
-        executor = MotionExecutor(grid, cfg.motion.params(r, hold_s=hold_s))
-        navigator = Navigator(grid, cfg.mission.goals, policy, executor, build_obstacles(cfg, grid, sink))
+        navigator = build_navigator(cfg, grid, policy, build_obstacles(cfg, grid, sink), start, hold_s,
+                                    threaded=isinstance(clock, MonotonicClock))
         noise = e.noise()
         # A wheel cannot turn further between two feedback samples than at 1.5 × its speed limit
         # for the feedback timeout (older feedback stops the robot): more is a glitch.
@@ -234,11 +251,13 @@ def mission_record(rt: Runtime, t_s: float, planned: list[Cell]) -> MissionRecor
 
     if spec not in PRESETS and not spec.startswith("random:"):
         spec = str(cfg.resolve(spec))
+    nav = rt.navigator
     return MissionRecord(t_s=t_s, robot_id=cfg.robot.id, map_spec=spec, map_seed=cfg.mission.map_seed,
                          cell_size_m=grid.cell_size_m, origin_x_m=grid.origin_xy_m[0],
                          origin_y_m=grid.origin_xy_m[1], start=cfg.mission.start, goal=cfg.mission.goals[-1],
                          planned_cells=[v for c in planned for v in c],
-                         policy=rt.policy.spec.name or cfg.policy.kind, loop_rate_hz=cfg.loop.rate_hz)
+                         policy=rt.policy.spec.name or cfg.policy.kind, loop_rate_hz=cfg.loop.rate_hz,
+                         eta_s=nav.eta_s(), remaining_m=nav.remaining_m())
 
 
 def run_mission(rt: Runtime, planned: list[Cell] | None = None, handle_signals: bool = True) -> LoopResult:
@@ -253,9 +272,11 @@ def run_mission(rt: Runtime, planned: list[Cell] | None = None, handle_signals: 
         rt.sink, rt.config.robot.id, lambda why: loop.request_stop(StopCause.ESTOP, why))
     try:
         with short_switch_interval(), signals:
+            rt.navigator.prepare(loop.estimator.estimate().pose)  # policy calls before arming
             rt.driver.open()
             rt.driver.enable()
             mission = mission_record(rt, rt.loop.clock.now(), planned or [])
+            loop.mission = mission
             loop.publish("mission", mission)
             open_command_channel(rt, mission)
             with frozen_heap(), realtime_loop(loop.clock):
@@ -284,6 +305,7 @@ def shut_down(rt: Runtime) -> None:
     channel = rt.extras.pop("command_channel", None)
     steps: tuple[tuple[str, Callable[[], None]], ...] = (
         ("close the command channel", channel.close if channel is not None else lambda: None),
+        ("stop the decision thread", rt.navigator.close),
         ("stop the drive", rt.driver.stop), ("disable the drive", rt.driver.disable),
         ("close the drive", rt.driver.close), ("close telemetry", rt.sink.close))
     for what, step in steps:

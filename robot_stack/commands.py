@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
@@ -39,7 +40,7 @@ from typing import Any
 
 from robot_stack.control_loop import ControlLoop, HoldRequest
 from robot_stack.navigation.grid import Cell, GridMap
-from robot_stack.navigator import Navigator
+from robot_stack.navigator import NavigatorBase
 from robot_stack.telemetry.keys import KEY_ROOT, is_plain_name, topic_key
 from robot_stack.telemetry.records import (
     EventRecord,
@@ -215,7 +216,8 @@ class CommandChannel:
     which never blocks); mission: the record published at arming, replaced by one with the new
     goal on each accepted `goal`. `close()` undeclares both queryables (idempotent)."""
 
-    def __init__(self, session: Any, robot_id: str, loop: ControlLoop, navigator: Navigator, grid: GridMap,
+    def __init__(self, session: Any, robot_id: str, loop: ControlLoop, navigator: NavigatorBase,
+                 grid: GridMap,
                  publish: Callable[[str, Record], None], mission: MissionRecord | None = None) -> None:
         self.robot_id = robot_id
         self.loop = loop
@@ -293,7 +295,8 @@ class CommandChannel:
             self.navigator.offer_goals(update)
             if self.mission is not None:
                 self.mission = dataclasses.replace(self.mission, t_s=self.loop.clock.now(), goal=cells[-1],
-                                                   planned_cells=())
+                                                   planned_cells=(), eta_s=math.nan, remaining_m=math.nan)
+                self.loop.mission = self.mission  # the loop republishes it with the new arrival estimate
                 self._safe_publish(MissionRecord.TOPIC, self.mission)
 
     # ---- zenoh's thread ------------------------------------------------------------------------

@@ -29,6 +29,7 @@ from firmware_interface.odrive.codec import FW_0_6_10_ENABLE_WATCHDOG, FW_0_6_10
 from robot_stack.errors import UserInputError
 from robot_stack.estimation.ekf import EkfNoise
 from robot_stack.primitives import MotionParams
+from robot_stack.tracking import TrackerGains
 
 Cell = tuple[int, int]
 T = TypeVar("T")
@@ -98,15 +99,29 @@ class LoopConfig:
     rate_hz: float = 100.0            # control loop rate (absolute deadlines)
 
 
+EXECUTORS = ("tracker", "cell")
+
+
 @dataclass(frozen=True)
 class MotionConfig:
-    """[motion]: how a motion primitive is tracked from the pose estimate."""
+    """[motion]: how the policy's decisions become wheel motion. executor "tracker" (default):
+    the decisions as one planned trajectory, tracked (robot_stack.tracking); "cell": one motion
+    primitive per decision, tracked from the pose (robot_stack.primitives)."""
+
+    executor: str = "tracker"
 
     def params(self, robot: RobotConfig, hold_s: float) -> MotionParams:
-        """The motion executor's parameters: the robot's speed bounds and this section."""
+        """The per-cell executor's parameters: the robot's speed bounds and this section."""
+        names = {f.name for f in fields(MotionParams)}
         return MotionParams(robot.max_linear_speed_m_s, robot.max_angular_speed_rad_s,
                             robot.max_linear_accel_m_s2, robot.max_angular_accel_rad_s2,
-                            **{f.name: getattr(self, f.name) for f in fields(self)}, hold_s=hold_s)
+                            **{f.name: getattr(self, f.name) for f in fields(self) if f.name in names},
+                            hold_s=hold_s)
+
+    def gains(self) -> TrackerGains:
+        """The tracker's gains from this section."""
+        names = {f.name for f in fields(TrackerGains)}
+        return TrackerGains(**{f.name: getattr(self, f.name) for f in fields(self) if f.name in names})
 
     # defaults and meaning: robot_stack.primitives.MotionParams
     heading_gain_1_s: float = _default(MotionParams, "heading_gain_1_s")
@@ -114,6 +129,12 @@ class MotionConfig:
     cross_track_gain_1_m: float = _default(MotionParams, "cross_track_gain_1_m")
     stop_tolerance_m: float = _default(MotionParams, "stop_tolerance_m")
     turn_slowdown_rad: float = _default(MotionParams, "turn_slowdown_rad")
+    # the tracker's (defaults and meaning: robot_stack.tracking.TrackerGains)
+    along_gain_1_s: float = _default(TrackerGains, "along_gain_1_s")
+    cross_gain_1_m2: float = _default(TrackerGains, "cross_gain_1_m2")
+    lead_s: float = _default(TrackerGains, "lead_s")
+    retime_lag_m: float = _default(TrackerGains, "retime_lag_m")
+    retime_lag_rad: float = _default(TrackerGains, "retime_lag_rad")
 
 
 @dataclass(frozen=True)
@@ -363,6 +384,7 @@ def _check(cfg: RuntimeConfig, source: str) -> None:
     need(is_plain_name(cfg.robot.id), "robot", "id",
          "must be non-empty letters, digits, '-' or '_' (ASCII, at most 64: it is a zenoh key segment)")
     need(cfg.loop.rate_hz <= 1000, "loop", "rate_hz", "must be ≤ 1000")
+    need(cfg.motion.executor in EXECUTORS, "motion", "executor", f"must be one of {', '.join(EXECUTORS)}")
     _check_mission(cfg, need, within)
     _check_policy(cfg, need)
     for f in fields(cfg.ekf):

@@ -35,6 +35,7 @@ ends with one `LoopStatus` stored in `status` (one attribute swap) for the statu
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import threading
@@ -49,7 +50,7 @@ from robot_stack.limits import SpeedLimiter
 from robot_stack.navigation.grid import Cell
 from robot_stack.navigation.metrics import ObjectiveAccumulator
 from robot_stack.navigation.trajectory import RobotParams
-from robot_stack.navigator import BlockedAction, Navigator
+from robot_stack.navigator import BlockedAction, NavigatorBase
 from robot_stack.safety import (
     EncoderGate,
     NonFiniteError,
@@ -66,6 +67,7 @@ from robot_stack.telemetry.records import (
     EventRecord,
     GroundTruthRecord,
     LoopRecord,
+    MissionRecord,
     ObjectivesRecord,
     PoseRecord,
     Record,
@@ -157,7 +159,7 @@ class ControlLoop:
     `run()` once, from the thread that owns the driver. `request_stop` may be called from any
     thread or a signal handler. The driver must be open and enabled before `run()`."""
 
-    def __init__(self, *, driver: MotorDriver, estimator: PoseEstimator, navigator: Navigator,
+    def __init__(self, *, driver: MotorDriver, estimator: PoseEstimator, navigator: NavigatorBase,
                  limiter: SpeedLimiter, clock: Clock, sink: TelemetrySink, rate_hz: float,
                  safety: LoopSafety, energy_params: RobotParams,
                  gyro: Callable[[], float] | None = None, ground_truth: GroundTruth | None = None,
@@ -202,6 +204,11 @@ class ControlLoop:
         self._pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
         self._cell: Cell = (0, 0)
         self.status: LoopStatus | None = None
+        # the mission record (set when arming; the command channel replaces it with new goals,
+        # one attribute store): republished every `mission_every` ticks with the live arrival
+        # estimate, never written back here
+        self.mission: MissionRecord | None = None
+        self.mission_every = max(1, round(rate_hz))  # about once a second
         # profile=True: per-stage compute times (s) of every tick, for bench/runtime.py
         self.stopwatch: Stopwatch = Stopwatch(STAGES) if profile else NullStopwatch()
 
@@ -404,6 +411,11 @@ class ControlLoop:
         self.objectives.add(*cmd.limited_twist, self.period_s)
         if self.timing.ticks % self.objectives_every == 0:
             out.append(("objectives", self._objectives_record(now)))
+        mission = self.mission
+        if mission is not None and self.timing.ticks % self.mission_every == 0:
+            nav = self.navigator
+            out.append(("mission", dataclasses.replace(mission, t_s=now, eta_s=nav.eta_s(),
+                                                       remaining_m=nav.remaining_m())))
         return None
 
     def _time_limit(self, now: float) -> tuple[StopCause, str] | None:

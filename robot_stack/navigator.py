@@ -15,6 +15,7 @@ computed on the loop thread for it.
 from __future__ import annotations
 
 import itertools
+import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -78,17 +79,19 @@ class Decision:
     target: Cell
 
 
-class Navigator:
-    """Goals in order, decisions on arrival, motion from the executor (not thread-safe)."""
+class NavigatorBase:
+    """What every navigator has: goals in order (replaceable from another thread through
+    `prepare_goals`/`offer_goals`), the policy and its observation, the decision log. The
+    control loop asks `step`, `done`, `interrupt` and `abort` (the subclasses'); not thread-safe
+    apart from `prepare_goals`/`offer_goals`."""
 
-    def __init__(self, grid: GridMap, goals: Sequence[Cell], policy: Policy, executor: MotionExecutor,
+    def __init__(self, grid: GridMap, goals: Sequence[Cell], policy: Policy,
                  obstacles: ObstacleFeed | None = None) -> None:
         if not goals:
             raise ValueError("a mission needs at least one goal")
         self.grid = grid
         self.goals = list(goals)
         self.policy = policy
-        self.executor = executor
         self.obstacles = obstacles or NoObstacles()
         self.goal_index = 0
         self.decisions = 0
@@ -130,16 +133,21 @@ class Navigator:
         if current is None or update.seq > current.seq:
             self._offered = update
 
-    def _take_offer(self) -> None:
+    def _take_offer(self) -> bool:
+        """Apply a new offer, if any; True when the goals changed."""
         offered = self._offered
         if offered is None or offered.seq <= self._applied_seq:
-            return
+            return False
         self._applied_seq = offered.seq
         self.goals = list(offered.goals)
         self._geodesic = list(offered.geodesic)
         self.goal_index = 0
         self.goal_updates += 1
-        self.executor.reopen()  # a robot coming to rest in the old last goal decides again
+        return True
+
+    def _has_offer(self) -> bool:
+        offered = self._offered
+        return offered is not None and offered.seq > self._applied_seq
 
     @property
     def goal(self) -> Cell:
@@ -150,14 +158,72 @@ class Navigator:
         """The last goal of the mission: reaching it ends the mission."""
         return self.goals[-1]
 
+    def cell_of(self, pose: Pose2D) -> Cell:
+        """The map cell the pose stands in (it may lie outside the map)."""
+        return self.grid.world_to_cell(pose.x_m, pose.y_m)
+
+    def observe_at(self, cell: Cell, heading: int, goal: Cell, geodesic: NDArray[np.float64] | None,
+                   movers: Sequence[Cell]) -> Observation:
+        """The policy input for the robot at (cell, heading) going to `goal`, with `movers`."""
+        spec = self.policy.spec.observation
+        mover_array = np.asarray(movers, dtype=np.int64).reshape(1, -1, 2)
+        vector = encode(spec, self._occupied, np.array([cell]), np.array([goal]), np.array([heading]),
+                        movers=mover_array, geodesic=geodesic)[0]
+        return Observation(vector, cell, heading, goal, tuple(movers))
+
+    def observe(self, cell: Cell, heading: int) -> Observation:
+        """The policy input for the robot at (cell, heading), with the current movers."""
+        return self.observe_at(cell, heading, self.goal, self._geodesic[self.goal_index],
+                               self.obstacles.cells())
+
+    # the loop's side (the subclasses')
+    @property
+    def done(self) -> bool:
+        raise NotImplementedError
+
+    def step(self, pose: Pose2D, t_s: float) -> tuple[float, float, Decision | None]:
+        raise NotImplementedError
+
+    def abort(self) -> None:
+        raise NotImplementedError
+
+    def interrupt(self) -> None:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release what the navigator holds (a decision thread); idempotent."""
+
+    def prepare(self, pose: Pose2D) -> None:
+        """Plan what can be planned before the robot is armed, from its start pose."""
+
+    def eta_s(self) -> float:
+        """Seconds to the arrival at the last goal, as planned now (NaN when unknown)."""
+        return math.nan
+
+    def remaining_m(self) -> float:
+        """Planned distance still to drive (m; NaN when unknown)."""
+        return math.nan
+
+
+class Navigator(NavigatorBase):
+    """The per-cell executor ([motion] executor = "cell"): a decision on each cell arrival, the
+    motion primitive tracked from the pose (`robot_stack.primitives`)."""
+
+    def __init__(self, grid: GridMap, goals: Sequence[Cell], policy: Policy, executor: MotionExecutor,
+                 obstacles: ObstacleFeed | None = None) -> None:
+        super().__init__(grid, goals, policy, obstacles)
+        self.executor = executor
+
+    def _take_offer(self) -> bool:
+        changed = super()._take_offer()
+        if changed:
+            self.executor.reopen()  # a robot coming to rest in the old last goal decides again
+        return changed
+
     @property
     def done(self) -> bool:
         """Every goal reached and the robot at rest in the last one."""
         return self.goal_index >= len(self.goals) and self.executor.finished
-
-    def cell_of(self, pose: Pose2D) -> Cell:
-        """The map cell the pose stands in (it may lie outside the map)."""
-        return self.grid.world_to_cell(pose.x_m, pose.y_m)
 
     def abort(self) -> None:
         """Forget the motion in progress (after a stop)."""
@@ -169,21 +235,10 @@ class Navigator:
         self.executor.abort()
         self.executor.reopen()
 
-    def observe(self, cell: Cell, heading: int) -> Observation:
-        """The policy input for the robot at (cell, heading), with the current movers."""
-        movers = self.obstacles.cells()
-        spec = self.policy.spec.observation
-        mover_array = np.asarray(movers, dtype=np.int64).reshape(1, -1, 2)
-        vector = encode(spec, self._occupied, np.array([cell]), np.array([self.goal]), np.array([heading]),
-                        movers=mover_array, geodesic=self._geodesic[self.goal_index])[0]
-        return Observation(vector, cell, heading, self.goal, tuple(movers))
-
     def step(self, pose: Pose2D, t_s: float) -> tuple[float, float, Decision | None]:
         """(v m/s, ω rad/s, the decision taken this tick or None). Raises BlockedAction."""
         decision = None
-        offered = self._offered
-        if offered is not None and offered.seq > self._applied_seq and (
-                self.executor.finishing or self.executor.needs_decision(pose, t_s)):
+        if self._has_offer() and (self.executor.finishing or self.executor.needs_decision(pose, t_s)):
             self._take_offer()
         if self.executor.needs_decision(pose, t_s):
             cell, heading = self.executor.nominal_state(pose)

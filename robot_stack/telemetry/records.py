@@ -12,7 +12,8 @@ JSON rules (docs/telemetry.md is the reader's reference):
   number that overflows a float (`1e400`) and an integer outside the signed 64-bit range are
   refused as a bad payload (`TelemetryDecodeError`), never a crash (`OverflowError` from a
   400-digit number, `ValueError` from a 5000-digit one) and never a value the loop cannot use;
-- unknown keys are ignored when reading, so adding a field is backward compatible; removing or
+- unknown keys are ignored when reading, and a field added with a default may be missing (a
+  writer from before it), so adding a field is backward compatible both ways; removing or
   renaming one bumps `SCHEMA_VERSION`, and a reader refuses any other version.
 
 `RECORD_TYPES` maps each topic name to its class; `decode_payload` turns a received payload into
@@ -25,7 +26,7 @@ import json
 import math
 import typing
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import MISSING, dataclass, fields
 from typing import Any, ClassVar, TypeVar
 
 from robot_stack.errors import UserInputError
@@ -84,7 +85,10 @@ class Record:
                 f"{where}: schema version {version!r} is not supported (this reader: {SCHEMA_VERSION})"
             )
         kwargs: dict[str, Any] = {}
+        optional = _optional_fields(cls)
         for name, kind in _field_kinds(cls).items():
+            if name not in data and name in optional:
+                continue  # a field added later, with a default: a writer from before it left it out
             if name not in data:
                 raise TelemetryDecodeError(f"{where}: field {name!r} is missing")
             kwargs[name] = _decode(kind, data[name], f"{where}: field {name!r}")
@@ -210,6 +214,9 @@ class MissionRecord(Record):
     (a preset name, `random:WxH:N`, or a map file path on the robot).
     origin_*: world position of the map's lower-left corner; start/goal: cells (x, y);
     planned_cells: the planner's path as flat [x0, y0, x1, y1, ...] cells, empty when none.
+    eta_s: seconds to the arrival at the last goal by the planned trajectory, updated with each
+    republication (NaN when unknown: the per-cell executor, or a plan among movers that does
+    not reach the goal yet); remaining_m: planned distance still to drive (m, NaN when unknown).
     """
 
     TOPIC: ClassVar[str] = "mission"
@@ -225,6 +232,8 @@ class MissionRecord(Record):
     planned_cells: Sequence[int]
     policy: str
     loop_rate_hz: float
+    eta_s: float = math.nan
+    remaining_m: float = math.nan
 
     def problem(self) -> str | None:
         # what a replay needs to place the map (robot_stack.navigation.grid.GridMap's rules)
@@ -356,6 +365,11 @@ def _field_kinds(cls: type[Record]) -> dict[str, str]:
     if cached is None:
         cached = _KINDS[key] = _read_kinds(cls)
     return cached
+
+
+def _optional_fields(cls: type[Record]) -> frozenset[str]:
+    """The fields of `cls` that have a default (added after the schema's first version)."""
+    return frozenset(f.name for f in fields(cls) if f.default is not MISSING)
 
 
 def _read_kinds(cls: type[Record]) -> dict[str, str]:
