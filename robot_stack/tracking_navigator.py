@@ -46,7 +46,7 @@ from robot_stack.kinematics import Pose2D
 from robot_stack.navigation.actions import MotionKind, step_cells
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigator import BlockedAction, Decision, NavigatorBase, NoObstacles, ObstacleFeed
-from robot_stack.policy import Policy
+from robot_stack.policy import Observation, Policy
 from robot_stack.primitives import heading_index
 from robot_stack.tracking import TrajectoryTracker
 
@@ -74,10 +74,13 @@ class PlanStep:
 @dataclass(frozen=True)
 class PlanEnd:
     """How a rollout ended: "goal" (the last goal reached), "more" (it stopped after the
-    decisions it was asked for), or "blocked" (`reason` says why the robot must stop there)."""
+    decisions it was asked for), "blocked" (`reason` says why the robot must stop there), or
+    "error" (deciding raised `error`: raised in the tick that reaches that point, so the loop
+    stops the wheels with the cause it maps the error to, as if it had been raised there)."""
 
     kind: str
     reason: str = ""
+    error: Exception | None = None
 
 
 @dataclass(frozen=True)
@@ -210,17 +213,10 @@ class TrackingNavigator(NavigatorBase):
                        f"{goals[goal_index]}: on this static map it would circle forever")
                 return Rollout(tuple(steps), PlanEnd("blocked", why), cell, heading, goal_index)
             seen.add(state)
-            if not self.static:
-                self.obstacles.step(cell)
-            t0 = perf_counter()
-            obs = self.observe_at(cell, heading, goals[goal_index], geodesic[goal_index],
-                                  self.obstacles.cells())
-            t1 = perf_counter()
-            action = self.policy.act(obs)
-            self.observe_s.append(t1 - t0)
-            self.act_s.append(perf_counter() - t1)
-            if not 0 <= action < action_set.n:
-                raise ValueError(f"policy returned action {action}, outside 0..{action_set.n - 1}")
+            try:
+                obs, action = self._decide_one(cell, heading, goals[goal_index], geodesic[goal_index])
+            except Exception as exc:
+                return Rollout(tuple(steps), PlanEnd("error", str(exc), exc), cell, heading, goal_index)
             target_a, heading_a, blocked = step_cells(action_set, self._occupied, np.array([cell]),
                                                       np.array([heading]), np.array([action]))
             target = (int(target_a[0, 0]), int(target_a[0, 1]))
@@ -237,6 +233,22 @@ class TrackingNavigator(NavigatorBase):
             goal_index = self._skip_reached(cell, goal_index, goals)
         return Rollout(tuple(steps), PlanEnd("goal" if goal_index >= len(goals) else "more"), cell, heading,
                        goal_index)
+
+    def _decide_one(self, cell: Cell, heading: int, goal: Cell,
+                    geodesic: NDArray[np.float64] | None) -> tuple[Observation, int]:
+        """One observation and policy call (the movers step first, as in training)."""
+        if not self.static:
+            self.obstacles.step(cell)
+        t0 = perf_counter()
+        obs = self.observe_at(cell, heading, goal, geodesic, self.obstacles.cells())
+        t1 = perf_counter()
+        action = self.policy.act(obs)
+        self.observe_s.append(t1 - t0)
+        self.act_s.append(perf_counter() - t1)
+        n = self.policy.spec.action_set.n
+        if not 0 <= action < n:
+            raise ValueError(f"policy returned action {action}, outside 0..{n - 1}")
+        return obs, action
 
     def _integrate(self, rollout: Rollout) -> None:
         """Append a rollout's decisions to the plan and their motion to the reference."""
@@ -313,6 +325,8 @@ class TrackingNavigator(NavigatorBase):
             assert self._end is not None
             if self._end.kind == "blocked":
                 raise BlockedAction(self._end.reason)
+            if self._end.error is not None:
+                raise self._end.error
             self._ended_at = t_s
             self.goal_index = len(self.goals)
             return None
