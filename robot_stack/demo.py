@@ -9,6 +9,7 @@ really did over the real wire protocol (`driven_*`, from the plant's ground trut
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import os
@@ -24,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from robot_stack.campaign.measure import GroundTruthFile
 from robot_stack.errors import RobotStackError, UserInputError
@@ -214,6 +216,24 @@ def driven_objectives(rows: list[dict[str, Any]], t0: float, t1: float, wheel_ra
     a, alpha = np.diff(v) / dt, np.diff(w) / dt
     energy = energy_from_samples(v[1:], a, dt, energy_params, w=w[1:], alpha=alpha)
     return {"distance_m": float(sel[-1]["distance_m"] - sel[0]["distance_m"]), "energy": energy}
+
+
+def cross_track_m(points: Sequence[tuple[float, float]],
+                  path: Sequence[tuple[float, float]]) -> NDArray[np.float64]:
+    """Each point's distance (m) to the nearest point of the polyline `path` (the planned legs
+    through the cell centres): the cross-track error of a driven path. A one-point path is its
+    point."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    line = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    best: NDArray[np.float64] = np.hypot(*(pts - line[0]).T)
+    for a, b in itertools.pairwise(line):
+        ab = b - a
+        length2 = float(ab @ ab)
+        if length2 <= 0.0:
+            continue
+        t = np.clip((pts - a) @ ab / length2, 0.0, 1.0)
+        best = np.minimum(best, np.hypot(*(pts - (a + t[:, None] * ab)).T))
+    return best
 
 
 def pct(value: float, reference: float) -> float:

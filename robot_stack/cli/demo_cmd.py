@@ -75,6 +75,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-telemetry", action="store_true", help="do not open the zenoh session")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated plant's noise")
     parser.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        help="how decisions become motion: tracker (the planned trajectory, tracked; the config's "
+        "default) or cell (one primitive per decision, the earlier executor), to compare the two",
+    )
+    parser.add_argument(
         "--env",
         choices=ENVS,
         help="one of the paper's two environments (Table 8 has a row for each), from its preset start to "
@@ -83,6 +89,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 ENVS = ("paper-env1", "paper-env2")
+EXECUTORS = ("tracker", "cell")
+
+
+def with_executor(cfg: Any, executor: str | None) -> Any:
+    """The config with [motion] executor replaced (as it is when `executor` is None)."""
+    if executor is None:
+        return cfg
+    return dataclasses.replace(cfg, motion=dataclasses.replace(cfg.motion, executor=executor))
 
 
 def with_env(cfg: Any, env: str | None) -> Any:
@@ -149,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(config_path)
     if (cfg.driver.kind == "odrive-can") != (args.protocol == "odrive-can"):
         raise UserInputError(f"{config_path}: [driver] kind is {cfg.driver.kind!r}, not {args.protocol!r}")
-    cfg = with_env(apply_overrides(cfg, None, args.policy), args.env)
+    cfg = with_executor(with_env(apply_overrides(cfg, None, args.policy), args.env), args.executor)
     t_wall = time.monotonic()
     # Telemetry first: if the port is taken, say so before starting anything else.
     try:
@@ -223,6 +237,10 @@ class DemoSummary:
     time_deviation_pct: float
     planned_energy: float
     energy: float
+    eta_s: float
+    eta_error_s: float
+    cross_track_p50_m: float
+    cross_track_p99_m: float
     ekf_final_error_m: float
     final_goal_offset_m: float
     loop_ticks: int
@@ -232,6 +250,7 @@ class DemoSummary:
     encoder_rejections: int
     telemetry_messages: int
     telemetry_dropped: int
+    executor: str = ""
     protocol: str = ""
     wall_s: float = math.nan
     png: str | None = None  # the trajectory plot, when one was drawn
@@ -255,8 +274,10 @@ def summarize(
     t1: float,
     to_map: ToMap,
 ) -> DemoSummary:
+    import numpy as np
+
     from robot_stack.app import robot_params_of
-    from robot_stack.demo import driven_objectives, pct
+    from robot_stack.demo import cross_track_m, driven_objectives, pct
     from robot_stack.navigation.metrics import score_trajectory
     from robot_stack.navigation.trajectory import cells_to_trajectory
 
@@ -269,6 +290,11 @@ def summarize(
     ekf_err = math.hypot(est.pose.x_m - gx, est.pose.y_m - gy) if est is not None else math.nan
     goal = cfg.mission.goals[-1]
     gcx, gcy = rt.grid.cell_center(goal)
+    sel = [r for r in rows if t0 <= r["monotonic_s"] <= t1]
+    driven_xy = [to_map(start, r["x_m"], r["y_m"], r["yaw_rad"])[:2] for r in sel] or [(gx, gy)]
+    cross = cross_track_m(driven_xy, [rt.grid.cell_center(c) for c in planned])
+    eta = getattr(rt.navigator, "first_eta_s", None)
+    eta = math.nan if eta is None else float(eta)
     return DemoSummary(
         reached_goal=str(result.cause) == "goal_reached",
         stop_cause=str(result.cause),
@@ -287,6 +313,10 @@ def summarize(
         time_deviation_pct=pct(result.duration_s, plan.time_s),
         planned_energy=plan.energy,
         energy=driven["energy"],
+        eta_s=eta,
+        eta_error_s=result.duration_s - eta,
+        cross_track_p50_m=float(np.percentile(cross, 50)),
+        cross_track_p99_m=float(np.percentile(cross, 99)),
         ekf_final_error_m=ekf_err,
         final_goal_offset_m=math.hypot(gx - gcx, gy - gcy),
         loop_ticks=result.ticks,
@@ -296,6 +326,7 @@ def summarize(
         encoder_rejections=result.encoder_rejections,
         telemetry_messages=int(rt.sink.stats.published),
         telemetry_dropped=int(rt.sink.stats.dropped),
+        executor=cfg.motion.executor,
     )
 
 
@@ -307,7 +338,7 @@ def print_summary(summary: DemoSummary) -> None:
 
     print(
         f"robot-stack demo: {s['policy']} on {s['map']} {tuple(s['start'])} → {tuple(s['goal'])} "
-        f"over {s['protocol']}"
+        f"over {s['protocol']}, {s['executor']} executor"
     )
     print(f"  reached goal        {s['reached_goal']} ({s['stop_cause']})")
     print(
@@ -320,6 +351,10 @@ def print_summary(summary: DemoSummary) -> None:
         f"driven {f(s['driven_time_s'], ' s')}, "
         f"deviation {f(s['time_deviation_pct'], ' %')}"
     )
+    if math.isfinite(s["eta_s"]):
+        print(f"  arrival estimate    {f(s['eta_s'], ' s')} at the start, error {f(s['eta_error_s'], ' s')}")
+    print(f"  cross-track error   p50 {f(100 * s['cross_track_p50_m'], ' cm')}, "
+          f"p99 {f(100 * s['cross_track_p99_m'], ' cm')} (ground truth to the planned legs)")
     print(f"  energy              planned {f(s['planned_energy'])}, driven {f(s['energy'])} (Eq. 9-10, J)")
     print(
         f"  EKF final error     {f(s['ekf_final_error_m'], ' m', 3)} "
