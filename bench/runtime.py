@@ -54,7 +54,7 @@ def rss_mb() -> float:
 
 
 # ------------------------------------------------------------------------------------------
-def hil_part(seconds: float) -> dict[str, Any]:
+def hil_part(seconds: float, executor: str = "tracker") -> dict[str, Any]:
     """The HIL run; executed in a child process (no torch)."""
     from robot_stack.app import build_runtime, run_mission
     from robot_stack.cli.run_cmd import apply_overrides
@@ -64,18 +64,25 @@ def hil_part(seconds: float) -> dict[str, Any]:
 
     cfg = load_config(DEPLOY / "config" / "hil-odrive.toml")
     cfg = dataclasses.replace(cfg, mission=dataclasses.replace(cfg.mission, goals=((28, 28), (0, 0)),
-                                                               max_duration_s=seconds))
+                                                               max_duration_s=seconds),
+                              motion=dataclasses.replace(cfg.motion, executor=executor))
     with tempfile.TemporaryDirectory() as tmp, \
             sim_firmware("odrive-can", Path(tmp) / "gt.jsonl", Path(tmp)) as fw:
         cfg = apply_overrides(cfg, fw.link, None)
         sink = ZenohSink(cfg.robot.id, listen=("tcp/127.0.0.1:0",), queue_size=cfg.telemetry.queue_size)
-        decided: list[bool] = []  # per completed tick: did the policy decide in it?
+        decided: list[bool] = []  # per completed tick: did a decision take effect in it?
         seen = [0]
+        calls = [0, -1]  # policy calls inside ticks; calls made before the first tick
 
         def on_tick(loop: Any) -> None:
             n = loop.navigator.decisions
             decided.append(n != seen[0])
             seen[0] = n
+            made = len(loop.navigator.act_s)
+            if calls[1] < 0:
+                calls[1] = made  # the planning before arming (the tracker) and any first-tick call
+            elif made > calls[1] + calls[0]:
+                calls[0] = made - calls[1]
 
         rt = build_runtime(cfg, sink=sink, profile=True, on_tick=on_tick)
         collections: list[tuple[int, float]] = []  # (generation, s) of each automatic collection
@@ -109,6 +116,8 @@ def hil_part(seconds: float) -> dict[str, Any]:
             "tick_compute_decision": us(compute[flags]) if flags.any() else None,
             "tick_compute_other": us(compute[~flags]) if (~flags).any() else None,
             "decision_ticks": int(flags.sum()),
+            "executor": cfg.motion.executor, "policy_calls_before_ticks": calls[1],
+            "policy_calls_in_ticks": calls[0],
             "stages": {name: us(v) for name, v in stages.items()},
             "observation": us(rt.navigator.observe_s), "policy_act": us(rt.navigator.act_s),
             "period_jitter": us(np.abs(periods - loop.period_s)),
@@ -241,10 +250,12 @@ def main() -> int:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--floor-seconds", type=float, default=30.0,
                         help="length of the machine-floor run (default 30)")
+    parser.add_argument("--executor", choices=("tracker", "cell"), default="tracker",
+                        help="[motion] executor of the HIL run (default tracker)")
     parser.add_argument("--part", choices=("hil", "floor"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.part is not None:
-        part = hil_part(args.seconds) if args.part == "hil" else floor_part(args.floor_seconds)
+        part = hil_part(args.seconds, args.executor) if args.part == "hil" else floor_part(args.floor_seconds)
         print(json.dumps(part))
         return 0
     sim = sim_part()
@@ -252,6 +263,7 @@ def main() -> int:
     children = {}
     for part, seconds in (("floor", args.floor_seconds), ("hil", args.seconds)):
         child = subprocess.run([sys.executable, __file__, "--part", part, "--seconds", str(args.seconds),
+                                "--executor", args.executor,
                                 "--floor-seconds", str(args.floor_seconds)],
                                capture_output=True, text=True, timeout=seconds + 120, check=True)
         children[part] = json.loads(child.stdout.strip().splitlines()[-1])
@@ -279,6 +291,8 @@ def main() -> int:
         if st is not None:
             print(f"  {label:<14}{st['p50_us']:>10.1f}{st['p99_us']:>10.1f}{st['max_us']:>10.1f}"
                   f"   ({st['n']} ticks)")
+    print(f"  executor {h['executor']}: {h['policy_calls_before_ticks']} policy calls before the first tick "
+          f"(planning before arming), {h['policy_calls_in_ticks']} inside ticks")
     j = h["period_jitter"]
     print(f"  period: mean {h['period_mean_ms']:.3f} ms, jitter |T-10 ms| p50 {j['p50_us']:.0f} µs, "
           f"p99 {j['p99_us']:.0f} µs, max {j['max_us']:.0f} µs; overruns {h['overruns']} "

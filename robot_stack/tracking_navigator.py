@@ -104,6 +104,15 @@ class _Worker:
         self._thread: threading.Thread | None = None
         self._closing = False
 
+    def start(self) -> None:
+        """Start the thread (threaded only; idempotent). Called before the loop thread turns
+        real-time, so the worker does not inherit its SCHED_FIFO priority: a rollout must never
+        keep the loop from its deadline."""
+        with self._cond:
+            if self.threaded and self._thread is None and not self._closing:
+                self._thread = threading.Thread(target=self._run, name=DECIDE_THREAD, daemon=True)
+                self._thread.start()
+
     def submit(self, seq: int, job: Callable[[], Rollout]) -> None:
         if not self.threaded:
             try:
@@ -111,11 +120,9 @@ class _Worker:
             except Exception as exc:  # handed back to the loop thread, which raises it in a tick
                 self._result = (seq, exc)
             return
+        self.start()
         with self._cond:
             self._job = (seq, job)
-            if self._thread is None:
-                self._thread = threading.Thread(target=self._run, name=DECIDE_THREAD, daemon=True)
-                self._thread.start()
             self._cond.notify()
 
     def take(self, seq: int) -> Rollout | BaseException | None:
@@ -178,6 +185,7 @@ class TrackingNavigator(NavigatorBase):
         if self.prepared:
             return
         self.prepared = True
+        self._worker.start()
         cell, heading = self.cell_of(pose), heading_index(pose.yaw_rad)
         goal_index = self._skip_reached(cell, 0, self.goals)
         self._state = (cell, heading, goal_index)
