@@ -21,6 +21,7 @@ from robot_stack.telemetry.records import (
     EventRecord,
     GroundTruthRecord,
     LoopRecord,
+    MissionRecord,
     ObjectivesRecord,
     PoseRecord,
     Record,
@@ -211,6 +212,10 @@ def _robot_block(robot_id: str, robot: RobotState, stale: str) -> list[str]:
     if isinstance(objectives, ObjectivesRecord):
         out.append(f"  paper    distance {objectives.distance_m:.2f} m  energy {objectives.energy:.3g}  "
                    f"time {objectives.time_s:.1f} s")
+    mission = last.get("mission")
+    if isinstance(mission, MissionRecord) and math.isfinite(mission.eta_s):
+        out.append(f"  arrival  in {mission.eta_s:.1f} s  ({mission.remaining_m:.2f} m planned to go to "
+                   f"{tuple(mission.goal)})")
     if robot.last_event is not None:
         ev = robot.last_event
         reason = f": {ev.reason}" if ev.reason else ""
@@ -244,6 +249,9 @@ def _robot_line(robot: RobotState) -> str:
     objectives = last.get("objectives")
     if isinstance(objectives, ObjectivesRecord):
         parts.append(f"D={objectives.distance_m:.2f}m E={objectives.energy:.3g} T={objectives.time_s:.1f}s")
+    mission = last.get("mission")
+    if isinstance(mission, MissionRecord) and math.isfinite(mission.eta_s):
+        parts.append(f"eta={mission.eta_s:.1f}s")
     faults = _faults(last)
     parts.append("faults=" + (",".join(faults) if faults else "-"))
     if robot.last_event is not None:

@@ -41,6 +41,7 @@ def test_block_shows_every_part_of_the_robot_state():
         "tick 1250", "99.0 Hz", "compute 0.40 ms", "overruns 1", "misses 0", "sink drops 0",
         "driver   enabled  faults: DC_BUS_UNDER_VOLTAGE",
         "paper    distance 3.50 m  energy 12.2  time 9.0 s",
+        "arrival  in 23.5 s  (8.25 m planned to go to (19, 19))",
         "truth    x    1.200 m", "EKF error 0.071 m",
         "event    stopped: stale feedback 0.21 s",
         "rates Hz", "pose 0",
@@ -54,7 +55,7 @@ def test_line_view_is_one_line_with_the_essentials():
     line = _fed_view().render_line(3.0)
     assert "\n" not in line
     for text in ("msgs=10", "[r1]", "pose=(1.250,0.750,28.6deg)", "cmd=(4.00,4.50)L", "act=right",
-                 "ovr=1", "D=3.50m", "faults=DC_BUS_UNDER_VOLTAGE", "event=stopped"):
+                 "ovr=1", "D=3.50m", "eta=23.5s", "faults=DC_BUS_UNDER_VOLTAGE", "event=stopped"):
         assert text in line
 
 

@@ -46,7 +46,7 @@ def sample_records(t_s: float = 12.5) -> list[Record]:
         MissionRecord(t_s=t_s, robot_id="r1", map_spec="paper-env1", map_seed=0, cell_size_m=0.5,
                       origin_x_m=0.0,
                       origin_y_m=0.0, start=[0, 0], goal=[19, 19], planned_cells=[0, 0, 1, 0, 1, 1],
-                      policy="idqn", loop_rate_hz=100.0),
+                      policy="idqn", loop_rate_hz=100.0, eta_s=23.5, remaining_m=8.25),
         GroundTruthRecord(t_s=t_s, x_m=1.2, y_m=0.8, yaw_rad=0.49),
     ]
 
