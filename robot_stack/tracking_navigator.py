@@ -12,11 +12,12 @@ How far ahead: as far as the decisions are deterministic.
   would drive into a blocked cell, or where it revisits a (cell, heading, goal) it has been in
   (a deterministic policy then circles forever): the robot drives there, comes to rest and
   stops with `BlockedAction`, instead of circling until the mission's time limit.
-- With moving obstacles: one decision ahead. The decision for the next cell is taken when the
-  robot starts towards it (the movers step once per decision, as in training), so it is ready
-  long before it is needed; a decision that continues straight lengthens the leg in progress.
-  A mover standing in the chosen cell turns the decision into a wait (`hold_s` at rest), as
-  the per-cell executor does.
+- With moving obstacles: one decision ahead. The decision for a cell is taken as soon as the
+  robot has entered it (as the per-cell executor does; the movers step once per decision, as in
+  training, and so never while the robot is driving into a cell), half a cell before the robot
+  reaches its centre; a decision that continues straight lengthens the leg in progress, from the
+  reference's speed. A mover standing in the chosen cell turns the decision into a wait
+  (`hold_s` at rest).
 - New goals (`offer_goals`): the reference is cut at the first cell ahead where the robot can
   still stop, and the policy is rolled out again from there.
 
@@ -304,8 +305,9 @@ class TrackingNavigator(NavigatorBase):
         dt = 0.0 if self._last_t is None else max(t_s - self._last_t, 0.0)
         self._last_t = t_s
         tracker = self.tracker
-        if self._restart:
+        if self._restart:  # the first step after a hold: re-time from here, the held time is not progress
             self._restart = False
+            dt = 0.0
             tracker.restart_from(pose)
         if self._has_offer():
             self._new_goals(pose)
@@ -321,8 +323,11 @@ class TrackingNavigator(NavigatorBase):
         for tag in tracker.passed():
             decision = self._reached(tag, t_s) or decision
         if (not self.static and self._end is None and self._waiting is None
-                and len(self.plan) - self.decisions < 1):
-            self._request(1)  # one decision ahead among movers
+                and self.decisions == len(self.plan) and self.plan
+                and self.cell_of(pose) == self.plan[-1].target):
+            # among movers, the next decision when the robot has entered the cell it is for (as the
+            # per-cell executor): the movers step then, never while the robot drives into a cell
+            self._request(1)
         v, w = tracker.command(pose, dt)
         if self._ended_at is not None and not self._settled:
             self._settled = tracker.at_rest_on_end(pose) or t_s - self._ended_at >= SETTLE_S
