@@ -26,8 +26,13 @@ gives the command
 One change from the paper: the heading term is k_θ·sin e_θ, not v_r·k_θ·sin e_θ, so the heading
 still converges during an in-place turn (v_r = 0), where the paper's law would leave only the
 feed-forward. The feed-forward (v_ff, ω_ff) is the reference `lead_s` ahead: a drive's velocity
-loop lags its command by about its time constant, and a command that leads by as much is
-followed on time instead of trailing by v·τ (2.5 cm at 0.5 m/s and τ = 50 ms).
+loop lags its command by about its time constant, and the pose estimate lags the robot by the
+feedback's latency; a command that leads by both is followed on time instead of trailing by
+v·τ (4 cm at 0.5 m/s and 80 ms). The default 0.08 s is the simulated drives' 50 ms velocity lag
+plus about 30 ms of link and feedback latency, measured over slcan and serial ptys: with 0.05 s
+the estimate trailed the reference by 0.8–1.1 cm (median) on the legs and the robot overshot
+each leg's end by about 7 mm, then came back in the turn (+1.1 to +1.5 % distance); with 0.08 s
+the median lag is 0.01–0.03 cm and the distance within 0.1 % of the plan.
 
 Re-timing: the reference's own clock runs at the loop's rate while the robot keeps up. When the
 robot falls behind — along-track lag above `retime_lag_m` on a leg, or heading lag above
@@ -63,7 +68,7 @@ class TrackerGains:
     along_gain_1_s: float = 3.0       # k_x: m/s of speed per m of along-track error
     cross_gain_1_m2: float = 30.0     # k_y: rad/s per (m/s · m) of cross-track error
     heading_gain_1_s: float = 6.0     # k_θ: rad/s per rad of heading error
-    lead_s: float = 0.05              # feed-forward lead: the drive's velocity-loop lag
+    lead_s: float = 0.08              # feed-forward lead: the drive's velocity lag + feedback latency
     retime_lag_m: float = 0.04        # along-track lag beyond which the reference slows
     retime_lag_rad: float = 0.15      # heading lag in a turn beyond which the reference slows
     stop_tolerance_m: float = 0.02    # at the end of the plan: at rest within this of the end
