@@ -2,7 +2,8 @@
 by side (printed, not asserted).
 
 Each run is `robot-stack demo --json` (sim-firmware in its own process over the real wire
-protocol, the bundled policy, ground truth from the simulated plant): plant seeds × protocols
+protocol, the bundled policy, ground truth from the simulated plant, with 1 % wheel slip and
+noisy reported wheel speeds unless --plant says otherwise): plant seeds × protocols
 (odrive-can, roboclaw-serial) × the paper's two environments × executors (tracker, cell).
 Per (executor, protocol, environment) it prints medians and worst cases of:
 
@@ -44,9 +45,14 @@ TARGETS = {"distance_error_pct": (1.0, 1.3), "time_deviation_pct": (2.0, 3.0),
            "cross_track_p99_cm": (3.0, 3.0), "eta_error_pct": (2.0, 2.0), "ekf_pct_of_distance": (2.0, 2.0)}
 
 
-def one_run(executor: str, protocol: str, env: str, seed: int) -> dict[str, Any]:
+# the plant: wheel slip (1 %, in 0.5 s patches) and noisy reported speeds, seeded per run
+PLANT = "slip_std=0.01,wheel_speed_noise_std=0.05"
+
+
+def one_run(executor: str, protocol: str, env: str, seed: int, plant: str = PLANT) -> dict[str, Any]:
     cmd = [sys.executable, "-m", "robot_stack", "demo", "--json", "--no-telemetry", "--png", "",
-           "--seed", str(seed), "--protocol", protocol, "--env", env, "--executor", executor]
+           "--seed", str(seed), "--protocol", protocol, "--env", env, "--executor", executor,
+           *(("--plant", plant) if plant else ())]
     t0 = time.monotonic()
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, check=False)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
@@ -79,6 +85,8 @@ def main() -> int:
     ap.add_argument("--protocols", nargs="+", default=list(PROTOCOLS), choices=PROTOCOLS)
     ap.add_argument("--envs", nargs="+", default=list(ENVS), choices=ENVS)
     ap.add_argument("--executors", nargs="+", default=list(EXECUTORS), choices=EXECUTORS)
+    ap.add_argument("--plant", default=PLANT, help=f"sim-firmware plant parameters (default {PLANT}; "
+                    "'' for the noise-free plant, where the seeds change nothing)")
     ap.add_argument("--out", type=Path, help="write every run's summary here (JSON)")
     args = ap.parse_args()
     # interleave executors so both see the same machine conditions over the run
@@ -87,7 +95,7 @@ def main() -> int:
     rows: list[dict[str, Any]] = []
     t0 = time.monotonic()
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        for n, row in enumerate(pool.map(lambda a: one_run(*a), plan), 1):
+        for n, row in enumerate(pool.map(lambda a: one_run(*a, plant=args.plant), plan), 1):
             rows.append(row)
             state = "FAILED " + row.get("error", row.get("stop_cause", "")) if row["failed"] else (
                 f"dist {row['distance_error_pct']:+.2f} %  time {row['time_deviation_pct']:+.2f} %  "
@@ -99,8 +107,8 @@ def main() -> int:
         args.out.write_text(json.dumps(rows, indent=1))
     keys = ("distance_error_pct", "time_deviation_pct", "cross_track_p99_cm", "eta_error_pct",
             "ekf_pct_of_distance")
-    print(f"\nfidelity: {args.seeds} plant seeds per row; median / worst (largest magnitude); "
-          f"jobs {args.jobs}")
+    print(f"\nfidelity: {args.seeds} plant seeds per row, plant {args.plant or 'noise-free'}; "
+          f"median / worst (largest magnitude); jobs {args.jobs}")
     names = (k.replace("_pct", " %").replace("_cm", " cm").replace("_", " ") for k in keys)
     header = f"{'executor':8s} {'protocol':15s} {'env':10s} {'ok':>5s} " + " ".join(
         f"{name:>22s}" for name in names) + "  overruns"

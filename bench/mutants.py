@@ -82,6 +82,8 @@ RCODEC, SIMDRV = "firmware_interface/roboclaw/codec.py", "sim_bridge/sim_driver.
 LIMITS, EKF, ARTIFACT = "robot_stack/limits.py", "robot_stack/estimation/ekf.py", "robot_stack/artifact.py"
 ACCESS, SESSION = "robot_stack/telemetry/access.py", "robot_stack/telemetry/session.py"
 ACCESS_T = "tests/robot_stack/test_access.py"
+TRACK, TNAV = "robot_stack/tracking.py", "robot_stack/tracking_navigator.py"
+TRACK_T = "tests/robot_stack/test_tracking.py"
 
 MUTANTS: tuple[Mutant, ...] = (
     # --- the five bugs issue 9 names ---------------------------------------------------------
@@ -360,6 +362,26 @@ MUTANTS: tuple[Mutant, ...] = (
       "check_endpoint(endpoint, allow_non_loopback=True,  # MUTANT\n                          ",
       ("tests/robot_stack/test_config_security.py",),
       "a robot config may listen on or connect to a LAN address without TLS or insecure_lan"),
+    # --- the trajectory tracker (issue 12) -----------------------------------------------------
+    m("tracker_no_retiming", TRACK,
+      "        return min(1.0, max(0.0, 2.0 - lag / start))", "        return 1.0  # MUTANT",
+      (TRACK_T,), "the reference runs on when the robot falls behind: it races to catch up"),
+    m("tracker_resume_counts_hold", TNAV,
+      "            dt = 0.0\n            tracker.restart_from(pose)",
+      "            tracker.restart_from(pose)",
+      (TRACK_T, "tests/robot_stack/test_commands.py"),
+      "after an e-stop the held seconds advance the reference: the plan jumps ahead"),
+    m("tracker_decides_in_ticks", TNAV,
+      "                                      None if self.static else 1))",
+      "                                      1))  # MUTANT: the first decision only",
+      (TRACK_T,), "the static map is not planned before arming: ticks call the policy"),
+    m("tracker_movers_step_while_driving", TNAV,
+      "                and self.cell_of(pose) == self.plan[-1].target):", "                ):  # MUTANT",
+      ("tests/robot_stack/test_control_loop.py::test_simulated_moving_obstacles_are_avoided",),
+      "among movers the next decision (a mover step) comes while the robot drives into a cell"),
+    m("tracker_no_loop_check", TNAV,
+      "            if count is None and state in seen:", "            if False:  # MUTANT",
+      (TRACK_T,), "a policy that circles on a static map is planned until the step limit"),
 )
 BY_NAME = {mu.name: mu for mu in MUTANTS}
 

@@ -41,6 +41,8 @@ examples:
   robot-stack demo --protocol roboclaw-serial --json --png run.png
   robot-stack demo --env paper-env1          # the paper's 20x20 environment, (0,0) → (19,19)
   robot-stack demo --policy lattice --no-telemetry
+  robot-stack demo --executor cell           # the per-cell executor, to compare with the tracker
+  robot-stack demo --plant slip_std=0.01,wheel_speed_noise_std=0.05 --seed 3   # a noisy plant
 """
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
@@ -73,7 +75,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="trajectory plot: map, planned path, EKF path, ground truth (default demo.png)",
     )
     parser.add_argument("--no-telemetry", action="store_true", help="do not open the zenoh session")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the simulated plant's noise")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the simulated plant's noise (the default plant is noise-free: "
+                        "give it noise with --plant)")
+    parser.add_argument("--plant", default="", metavar="KEY=VALUE,...",
+                        help="simulated plant parameters for sim-firmware, e.g. slip_std=0.01,"
+                        "wheel_speed_noise_std=0.05,radius_mismatch=0.002 (sim_bridge.plant.PlantParams)")
     parser.add_argument(
         "--executor",
         choices=EXECUTORS,
@@ -153,6 +160,10 @@ def run(args: argparse.Namespace) -> int:
     from robot_stack.errors import UserInputError
     from robot_stack.primitives import heading_index
 
+    if args.plant:
+        from sim_bridge.cli import parse_plant
+
+        parse_plant(args.plant)  # a bad key or value: one line, exit 2, before anything starts
     if args.png:
         from robot_stack.plotting import check_figure_path
 
@@ -174,7 +185,8 @@ def run(args: argparse.Namespace) -> int:
         with tempfile.TemporaryDirectory(prefix="robot-stack-demo-") as tmp:
             gt_path = Path(tmp) / "ground_truth.jsonl"
             print(f"demo: starting sim-firmware ({args.protocol}) …", file=sys.stderr)
-            with sim_firmware(args.protocol, gt_path, Path(tmp), ("--seed", str(args.seed))) as fw:
+            extra = ("--seed", str(args.seed), *(("--plant", args.plant) if args.plant else ()))
+            with sim_firmware(args.protocol, gt_path, Path(tmp), extra) as fw:
                 cfg = apply_overrides(cfg, fw.link, None)
                 cfg = dataclasses.replace(cfg, telemetry=dataclasses.replace(cfg.telemetry, enabled=False))
                 rt = build_runtime(cfg, sink=sink)

@@ -333,3 +333,25 @@ def test_config_gains_reach_the_tracker(room_file: Path) -> None:
     gains = rt.navigator.tracker.gains
     assert gains.along_gain_1_s == 2.5
     assert gains.lead_s == 0.03
+
+
+def test_with_a_real_clock_decisions_among_movers_run_on_the_worker_thread(room_file: Path) -> None:
+    import threading
+
+    movers = {"obstacle_source": "simulated", "moving_obstacles": 2, "obstacle_seed": 1, "goals": [[3, 0]]}
+    cfg = small_config(room_file, mission=movers)
+    rt0 = build_runtime(cfg, sink=MemorySink())  # the real (monotonic) clock
+    threads: list[str] = []
+
+    class Where(Counting):
+        def act(self, observation: Observation) -> int:
+            threads.append(threading.current_thread().name)
+            return super().act(observation)
+
+    rt = build_runtime(cfg, sink=MemorySink(), policy=Where(rt0.policy))
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.GOAL_REACHED
+    assert threads[0] == threading.current_thread().name  # the first decision: before arming
+    assert set(threads[1:]) == {"rs-decide"}  # every later one off the loop thread
+    assert len(threads) >= 3
+    assert not any(t.name == "rs-decide" for t in threading.enumerate())  # joined at shut-down
