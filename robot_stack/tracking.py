@@ -226,7 +226,7 @@ class TrajectoryTracker:
         tail = self._tail_open()
         if (tail is not None and tail.kind is PieceKind.STRAIGHT
                 and abs(wrap_angle(tail.yaw_rad - heading)) < 1e-6):
-            if len(self.pieces) - 1 == self.index == self.index and self.tau_s > 0.0:
+            if len(self.pieces) - 1 == self.index and self.tau_s > 0.0:
                 self._extend_current(dist)
             else:
                 tail.amount += dist
@@ -307,7 +307,7 @@ class TrajectoryTracker:
         nothing changes: the robot is brought back to the end pose by the feedback."""
         if self._at_end():
             return
-        cur, rest = self.pieces[self.index], self.pieces[self.index + 1:]
+        cur, rest, tau = self.pieces[self.index], self.pieces[self.index + 1:], self.tau_s
         pending, end = list(cur.marks), cur.end_pose
         self.pieces, self.index, self.tau_s = [], 0, 0.0
         self._end = (pose.x_m, pose.y_m, pose.yaw_rad)
@@ -324,10 +324,11 @@ class TrajectoryTracker:
         elif cur.kind is PieceKind.ROTATE:
             self.turn_to(end[2])
         else:
-            self.hold(max(cur.duration_s - self.tau_s, 0.0))
-        if pending:  # nothing left of the piece but its marks: they are passed at once
+            self.hold(max(cur.duration_s - tau, 0.0))
+        if pending:  # the piece's marks not passed yet: at the end of what is left of it
             if self.pieces:
-                self.pieces[-1].marks.extend((0.0, t) for _, t in pending)
+                last = self.pieces[-1]
+                last.marks.extend((abs(last.amount), t) for _, t in pending)
             else:
                 self._marks.extend(t for _, t in pending)
         self.pieces.extend(rest)
