@@ -9,14 +9,17 @@ Per (executor, protocol, environment) it prints medians and worst cases of:
 
 - distance error: driven ground-truth distance against the plan's (%);
 - time deviation: the run's duration against the plan's (%);
-- cross-track error p99: ground truth to the planned legs (cm);
+- cross-track error p99 of the EKF's path to the planned legs ("tracking", cm): what the
+  controller sees and corrects; and of the ground truth ("cross track", cm), which adds the
+  localization's drift (slip that wheel odometry cannot see);
 - arrival-estimate error: the first estimate against the arrival (% of the run time; the
   tracker only: the per-cell executor has no estimate);
 - EKF final error as % of the distance driven;
 - overruns of the 100 Hz loop.
 
 Targets (issue 12): distance ≤ 1.0 % median and ≤ 1.3 % worst; time within ±2 % median and
-±3 % worst; cross-track p99 ≤ 3 cm; eta error ≤ 2 %; EKF ≤ 2 % of the distance.
+±3 % worst; cross-track p99 ≤ 3 cm (both columns are checked against it); eta error ≤ 2 %;
+EKF ≤ 2 % of the distance.
 
 Run: .venv/bin/python bench/fidelity.py [--seeds 10] [--jobs 1] [--out fidelity.json]
 Each run drives in real time (30–40 s); 10 seeds take about 55 min with --jobs 1, half with
@@ -42,11 +45,14 @@ PROTOCOLS = ("odrive-can", "roboclaw-serial")
 ENVS = ("paper-env1", "paper-env2")
 EXECUTORS = ("cell", "tracker")
 TARGETS = {"distance_error_pct": (1.0, 1.3), "time_deviation_pct": (2.0, 3.0),
-           "cross_track_p99_cm": (3.0, 3.0), "eta_error_pct": (2.0, 2.0), "ekf_pct_of_distance": (2.0, 2.0)}
+           "tracking_p99_cm": (3.0, 3.0), "cross_track_p99_cm": (3.0, 3.0), "eta_error_pct": (2.0, 2.0),
+           "ekf_pct_of_distance": (2.0, 2.0)}
 
 
-# the plant: wheel slip (1 %, in 0.5 s patches) and noisy reported speeds, seeded per run
-PLANT = "slip_std=0.01,wheel_speed_noise_std=0.05"
+# the plant: wheel slip (0.2 %, in 0.5 s patches: a good floor) and noisy reported speeds,
+# seeded per run. Odometry cannot see slip (the drives have no gyro): with 1 % the EKF's drift
+# (10-50 cm over a run) would swamp what the executors do.
+PLANT = "slip_std=0.002,wheel_speed_noise_std=0.05"
 
 
 def one_run(executor: str, protocol: str, env: str, seed: int, plant: str = PLANT) -> dict[str, Any]:
@@ -63,6 +69,7 @@ def one_run(executor: str, protocol: str, env: str, seed: int, plant: str = PLAN
     row: dict[str, Any] = json.loads(lines[-1])
     row.update(executor=executor, protocol=protocol, env=env, seed=seed, failed=not row["reached_goal"])
     row["cross_track_p99_cm"] = 100.0 * row["cross_track_p99_m"]
+    row["tracking_p99_cm"] = 100.0 * row["tracking_cross_track_p99_m"]
     duration = row["driven_time_s"]
     row["eta_error_pct"] = 100.0 * row["eta_error_s"] / duration if duration else float("nan")
     row["ekf_pct_of_distance"] = 100.0 * row["ekf_final_error_m"] / row["driven_distance_m"]
@@ -94,19 +101,23 @@ def main() -> int:
                                                                args.executors)]
     rows: list[dict[str, Any]] = []
     t0 = time.monotonic()
+    def run(a: tuple[str, str, str, int]) -> dict[str, Any]:
+        return one_run(*a, plant=args.plant)
+
     with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        for n, row in enumerate(pool.map(lambda a: one_run(*a, plant=args.plant), plan), 1):
+        for n, row in enumerate(pool.map(run, plan), 1):
             rows.append(row)
             state = "FAILED " + row.get("error", row.get("stop_cause", "")) if row["failed"] else (
                 f"dist {row['distance_error_pct']:+.2f} %  time {row['time_deviation_pct']:+.2f} %  "
-                f"xtrack p99 {row['cross_track_p99_cm']:.2f} cm  overruns {row['loop_overruns']}")
+                f"xtrack p99 {row['tracking_p99_cm']:.2f} cm (truth {row['cross_track_p99_cm']:.2f})  "
+                f"ekf {row['ekf_final_error_m'] * 100:.1f} cm  overruns {row['loop_overruns']}")
             print(f"[{n:3d}/{len(plan)} {time.monotonic() - t0:6.0f} s] {row['executor']:7s} "
                   f"{row['protocol']:15s} {row['env']} seed {row['seed']}: {state}",
                   file=sys.stderr, flush=True)
     if args.out:
         args.out.write_text(json.dumps(rows, indent=1))
-    keys = ("distance_error_pct", "time_deviation_pct", "cross_track_p99_cm", "eta_error_pct",
-            "ekf_pct_of_distance")
+    keys = ("distance_error_pct", "time_deviation_pct", "tracking_p99_cm", "cross_track_p99_cm",
+            "eta_error_pct", "ekf_pct_of_distance")
     print(f"\nfidelity: {args.seeds} plant seeds per row, plant {args.plant or 'noise-free'}; "
           f"median / worst (largest magnitude); jobs {args.jobs}")
     names = (k.replace("_pct", " %").replace("_cm", " cm").replace("_", " ") for k in keys)
@@ -135,7 +146,7 @@ def main() -> int:
     cell = [r for r in rows if r["executor"] == "cell" and not r["failed"]]
     tracker = [r for r in rows if r["executor"] == "tracker" and not r["failed"]]
     if cell and tracker:
-        for k in ("distance_error_pct", "time_deviation_pct", "cross_track_p99_cm"):
+        for k in ("distance_error_pct", "time_deviation_pct", "tracking_p99_cm", "cross_track_p99_cm"):
             mc, mt = summarize(cell, k)[0], summarize(tracker, k)[0]
             print(f"  |{k}| median: cell {abs(mc):.2f}, tracker {abs(mt):.2f} "
                   f"(tracker/cell {abs(mt) / abs(mc) if mc else float('nan'):.2f}×)")

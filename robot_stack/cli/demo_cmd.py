@@ -214,7 +214,8 @@ def run(args: argparse.Namespace) -> int:
             rows = read_ground_truth(gt_path)
     finally:
         sink.close()
-    summary = summarize(cfg, rt, result, planned, planned_ok, rows, start, t_start, t_end, to_map_frame)
+    summary = summarize(cfg, rt, result, planned, planned_ok, rows, start, t_start, t_end, to_map_frame,
+                        progress.path)
     if args.png:
         plot(args.png, rt.grid, cfg, planned, progress.path, rows, start, to_map_frame)
     summary = dataclasses.replace(summary, protocol=args.protocol, wall_s=time.monotonic() - t_wall,
@@ -253,6 +254,7 @@ class DemoSummary:
     eta_error_s: float
     cross_track_p50_m: float
     cross_track_p99_m: float
+    tracking_cross_track_p99_m: float
     ekf_final_error_m: float
     final_goal_offset_m: float
     loop_ticks: int
@@ -285,6 +287,7 @@ def summarize(
     t0: float,
     t1: float,
     to_map: ToMap,
+    ekf_path: list[tuple[float, float]] | None = None,
 ) -> DemoSummary:
     import numpy as np
 
@@ -304,7 +307,11 @@ def summarize(
     gcx, gcy = rt.grid.cell_center(goal)
     sel = [r for r in rows if t0 <= r["monotonic_s"] <= t1]
     driven_xy = [to_map(start, r["x_m"], r["y_m"], r["yaw_rad"])[:2] for r in sel] or [(gx, gy)]
-    cross = cross_track_m(driven_xy, [rt.grid.cell_center(c) for c in planned])
+    legs = [rt.grid.cell_center(c) for c in planned]
+    cross = cross_track_m(driven_xy, legs)
+    # what the controller sees and can correct: the EKF's path against the plan (the ground
+    # truth's adds the localization's own drift, e.g. wheel slip odometry cannot see)
+    tracking = cross_track_m(ekf_path, legs) if ekf_path else np.full(1, math.nan)
     eta = getattr(rt.navigator, "first_eta_s", None)
     eta = math.nan if eta is None else float(eta)
     return DemoSummary(
@@ -329,6 +336,7 @@ def summarize(
         eta_error_s=result.duration_s - eta,
         cross_track_p50_m=float(np.percentile(cross, 50)),
         cross_track_p99_m=float(np.percentile(cross, 99)),
+        tracking_cross_track_p99_m=float(np.percentile(tracking, 99)),
         ekf_final_error_m=ekf_err,
         final_goal_offset_m=math.hypot(gx - gcx, gy - gcy),
         loop_ticks=result.ticks,
@@ -366,7 +374,8 @@ def print_summary(summary: DemoSummary) -> None:
     if math.isfinite(s["eta_s"]):
         print(f"  arrival estimate    {f(s['eta_s'], ' s')} at the start, error {f(s['eta_error_s'], ' s')}")
     print(f"  cross-track error   p50 {f(100 * s['cross_track_p50_m'], ' cm')}, "
-          f"p99 {f(100 * s['cross_track_p99_m'], ' cm')} (ground truth to the planned legs)")
+          f"p99 {f(100 * s['cross_track_p99_m'], ' cm')} (ground truth to the planned legs); "
+          f"EKF estimate p99 {f(100 * s['tracking_cross_track_p99_m'], ' cm')}")
     print(f"  energy              planned {f(s['planned_energy'])}, driven {f(s['energy'])} (Eq. 9-10, J)")
     print(
         f"  EKF final error     {f(s['ekf_final_error_m'], ' m', 3)} "
