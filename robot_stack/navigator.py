@@ -200,6 +200,11 @@ class NavigatorBase:
         """Seconds to the arrival at the last goal, as planned now (NaN when unknown)."""
         return math.nan
 
+    def planned_cells(self) -> list[Cell]:
+        """The cells the plan visits from the start, as far as it is planned ([] when the
+        navigator plans nothing ahead)."""
+        return []
+
     def remaining_m(self) -> float:
         """Planned distance still to drive (m; NaN when unknown)."""
         return math.nan

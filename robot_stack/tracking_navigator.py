@@ -398,3 +398,13 @@ class TrackingNavigator(NavigatorBase):
     def remaining_m(self) -> float:
         """Planned distance still to drive (m), over the plan known so far."""
         return self.tracker.remaining_m()
+
+    def planned_cells(self) -> list[Cell]:
+        """The cells the plan visits, from the start cell (after `prepare`)."""
+        if not self.plan:
+            return [self._state[0]] if self._state is not None else []
+        cells = [self.plan[0].cell]
+        for step in self.plan:
+            if step.target != cells[-1]:
+                cells.append(step.target)
+        return cells

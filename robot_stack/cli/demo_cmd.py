@@ -140,10 +140,12 @@ class Progress:
         self.next_s = now + self.every_s
         pose = loop.estimator.estimate().pose
         cell = self.grid.world_to_cell(pose.x_m, pose.y_m)
+        eta = loop.navigator.eta_s()
         line = (
             f"demo: t {loop.elapsed_s:5.1f} s  cell ({cell[0]:2d},{cell[1]:2d}) → goal {self.goal}  "
             f"{loop.distance_m:5.2f} m  decisions {loop.navigator.decisions:3d}  "
-            f"overruns {loop.timing.overruns}"
+            + (f"arrival in {eta:4.1f} s  " if math.isfinite(eta) else "")
+            + f"overruns {loop.timing.overruns}"
         )
         print(("\r" + line) if self.tty else line, end="" if self.tty else "\n", file=sys.stderr, flush=True)
 

@@ -77,11 +77,17 @@ def result_dict(result: Any) -> dict[str, Any]:
 
 
 def planned_path(rt: Any) -> list[tuple[int, int]]:
-    """The policy's path on the grid from the start (for the `mission` record that monitors draw);
-    empty if the rollout fails: it is information, not a reason not to drive."""
+    """The policy's path on the grid from the start (for the `mission` record that monitors draw):
+    the tracker's plan through every goal (planned here, before arming, as `run_mission` would),
+    else a rollout to the first goal; empty if the rollout fails: it is information, not a reason
+    not to drive."""
     from robot_stack.demo import rollout
     from robot_stack.primitives import heading_index
 
+    rt.navigator.prepare(rt.loop.estimator.estimate().pose)
+    cells: list[tuple[int, int]] = rt.navigator.planned_cells()
+    if cells:
+        return cells
     m = rt.config.mission
     try:
         heading = heading_index(math.radians(m.start_yaw_deg))

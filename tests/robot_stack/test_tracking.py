@@ -232,6 +232,7 @@ def test_the_plan_is_the_policys_rollout_and_the_trajectory_models_time(room_fil
     assert [d.cell for d in rt.navigator.history] + [cfg.mission.goals[-1]] == cells
     model = cells_to_trajectory(rt.grid, cells, robot_params_of(cfg))
     nav = rt.navigator
+    assert nav.planned_cells() == cells  # what `run` publishes in the mission record
     assert nav.first_eta_s == pytest.approx(model.duration_s, rel=1e-9)
     # the simulated robot arrives within 2 % of the plan (the settle at the end included)
     assert result.duration_s == pytest.approx(model.duration_s, rel=0.02)
