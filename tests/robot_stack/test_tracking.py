@@ -356,3 +356,12 @@ def test_with_a_real_clock_decisions_among_movers_run_on_the_worker_thread(room_
     assert set(threads[1:]) == {"rs-decide"}  # every later one off the loop thread
     assert len(threads) >= 3
     assert not any(t.name == "rs-decide" for t in threading.enumerate())  # joined at shut-down
+
+
+def test_cross_track_is_the_distance_to_the_nearest_planned_leg() -> None:
+    from robot_stack.demo import cross_track_m
+
+    legs = [(0.0, 0.0), (2.0, 0.0), (2.0, 1.0)]
+    points = [(1.0, 0.0), (1.0, 0.1), (2.05, 0.5), (-0.3, -0.4), (2.0, 1.2)]
+    assert cross_track_m(points, legs) == pytest.approx([0.0, 0.1, 0.05, 0.5, 0.2])
+    assert cross_track_m([(3.0, 4.0)], [(0.0, 0.0)]) == pytest.approx([5.0])  # a one-cell plan
