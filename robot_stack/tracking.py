@@ -182,6 +182,9 @@ class TrajectoryTracker:
         self._marks: list[int] = []
         self.cross_track_m = 0.0  # the last tick's errors (telemetry, benches)
         self.along_track_m = 0.0
+        # per piece: (seconds, metres of legs) from its end to the end of the reference; rebuilt
+        # after the pieces change, so the arrival estimate costs O(1) in a tick however long the plan
+        self._suffix: tuple[list[float], list[float]] | None = None
 
     # --- building the reference --------------------------------------------------------------
     @property
@@ -231,6 +234,7 @@ class TrajectoryTracker:
             else:
                 tail.amount += dist
                 tail.shape()
+                self._suffix = None
             self._end = (x_m, y_m, yaw)
             return
         lim = self.limits
@@ -242,6 +246,7 @@ class TrajectoryTracker:
         self._append(Piece(PieceKind.HOLD, x, y, yaw, duration_s, 1.0, 1.0))
 
     def _append(self, piece: Piece) -> None:
+        self._suffix = None
         if self.pieces and self.index >= len(self.pieces) - 1 and self._at_end():
             # the reference rests at the end of the last piece: start the new one from now
             self.pieces.append(piece)
@@ -268,6 +273,7 @@ class TrajectoryTracker:
                     v0=speed, marks=[(max(m - covered, 0.0), tag) for m, tag in cur.marks])
         self.pieces[self.index] = new
         self.tau_s = 0.0
+        self._suffix = None
 
     def _at_end(self) -> bool:
         return (not self.pieces or self.index >= len(self.pieces)
@@ -278,12 +284,24 @@ class TrajectoryTracker:
         """The reference has reached the end of every piece given so far (it rests there)."""
         return self._at_end()
 
+    def _after(self) -> tuple[list[float], list[float]]:
+        """(seconds, metres) after each piece's end, to the end of the reference."""
+        if self._suffix is None or len(self._suffix[0]) != len(self.pieces):
+            seconds, metres = [0.0] * len(self.pieces), [0.0] * len(self.pieces)
+            t = m = 0.0
+            for i in range(len(self.pieces) - 1, -1, -1):
+                seconds[i], metres[i] = t, m
+                p = self.pieces[i]
+                t += p.duration_s
+                m += p.amount if p.kind is PieceKind.STRAIGHT else 0.0
+            self._suffix = (seconds, metres)
+        return self._suffix
+
     def remaining_s(self) -> float:
         """Reference time left to the end of the pieces given so far (s)."""
         if self._at_end():
             return 0.0
-        left = self.pieces[self.index].duration_s - self.tau_s
-        return left + sum(p.duration_s for p in self.pieces[self.index + 1:])
+        return self.pieces[self.index].duration_s - self.tau_s + self._after()[0][self.index]
 
     def remaining_m(self) -> float:
         """Distance left along the legs given so far (m)."""
@@ -291,12 +309,13 @@ class TrajectoryTracker:
             return 0.0
         cur = self.pieces[self.index]
         left = abs(cur.amount) - cur.at(self.tau_s)[0] if cur.kind is PieceKind.STRAIGHT else 0.0
-        return left + sum(p.amount for p in self.pieces[self.index + 1:] if p.kind is PieceKind.STRAIGHT)
+        return left + self._after()[1][self.index]
 
     def clear(self, pose: Pose2D) -> None:
         """Forget the reference; the next piece starts from `pose` (after a hold or a stop)."""
         self.pieces.clear()
         self.index, self.tau_s = 0, 0.0
+        self._suffix = None
         self._end = (pose.x_m, pose.y_m, pose.yaw_rad)
 
     def restart_from(self, pose: Pose2D) -> None:
@@ -332,6 +351,7 @@ class TrajectoryTracker:
             else:
                 self._marks.extend(t for _, t in pending)
         self.pieces.extend(rest)
+        self._suffix = None
         if rest:
             self._end = rest[-1].end_pose
 
@@ -351,6 +371,7 @@ class TrajectoryTracker:
                         continue
                 del p.marks[j:]
                 del self.pieces[i + 1:]
+                self._suffix = None
                 if p.kind is PieceKind.STRAIGHT and m < abs(p.amount):
                     if i == self.index and self.tau_s > 0.0:
                         self._extend_current(m - abs(p.amount))  # negative: shortened

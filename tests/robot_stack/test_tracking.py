@@ -365,3 +365,33 @@ def test_cross_track_is_the_distance_to_the_nearest_planned_leg() -> None:
     points = [(1.0, 0.0), (1.0, 0.1), (2.05, 0.5), (-0.3, -0.4), (2.0, 1.2)]
     assert cross_track_m(points, legs) == pytest.approx([0.0, 0.1, 0.05, 0.5, 0.2])
     assert cross_track_m([(3.0, 4.0)], [(0.0, 0.0)]) == pytest.approx([5.0])  # a one-cell plan
+
+
+@settings(max_examples=50)
+@given(st.lists(st.tuples(st.sampled_from(["drive", "turn", "hold", "advance", "cut"]), st.floats(0.05, 2.0)),
+                min_size=1, max_size=25))
+def test_the_remaining_time_and_distance_are_the_sums_over_what_is_left(ops: list[tuple[str, float]]) -> None:
+    tracker = TrajectoryTracker(LIMITS, TrackerGains(), Pose2D(0.0, 0.0, 0.0))
+    for k, (op, value) in enumerate(ops):
+        x, y, yaw = tracker.end_pose
+        tracker.mark(k)
+        if op == "drive":
+            tracker.drive_to(x + value * math.cos(yaw), y + value * math.sin(yaw))
+        elif op == "turn":
+            tracker.turn_by(value)
+        elif op == "hold":
+            tracker.hold(value)
+        elif op == "advance":
+            tracker._advance(value)
+        else:
+            tracker.cut_at_stoppable_mark()
+        if tracker.at_end:
+            assert tracker.remaining_s() == 0.0
+            continue
+        cur = tracker.pieces[tracker.index]
+        rest = tracker.pieces[tracker.index + 1:]
+        seconds = cur.duration_s - tracker.tau_s + sum(p.duration_s for p in rest)
+        left = abs(cur.amount) - cur.at(tracker.tau_s)[0] if cur.kind is PieceKind.STRAIGHT else 0.0
+        metres = left + sum(p.amount for p in rest if p.kind is PieceKind.STRAIGHT)
+        assert tracker.remaining_s() == pytest.approx(seconds, abs=1e-9)
+        assert tracker.remaining_m() == pytest.approx(metres, abs=1e-9)
