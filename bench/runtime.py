@@ -4,17 +4,20 @@
    process, the runtime (bundled ONNX policy, paper-env2, (0,0) → (28,28) → (0,0)) at 100 Hz
    over python-can's slcan interface on the pty, for --seconds (default 60). Measured in a child
    process that never imports torch: per-tick compute of each stage (read, EKF, navigate =
-   observation + policy + primitive, limiter, write, publish to a real ZenohSink), the observation
-   and the policy call at each decision, the whole tick (and split: ticks with a policy decision
-   and the others, since a decision's cost is what pushes the p99), the loop period jitter |T − 10 ms|,
-   overruns, and the runtime's resident memory.
+   the tracker's reference and law, or with --executor cell observation + policy + primitive on
+   decision ticks, limiter, write, publish to a real ZenohSink), the observation and the policy
+   call at each decision, the whole tick (and split: ticks where a decision takes effect and the
+   others, since a decision computed in the tick is what pushed the p99), how many policy calls
+   ran before the first tick (the tracker plans the static map before arming) and inside ticks,
+   the loop period jitter |T − 10 ms|, overruns, and the runtime's resident memory.
 2. The same mission with the in-process simulated drive in one thread (fake clock): the runtime's
    own compute per stage, without link threads or another process competing for the CPU.
 3. Policy decision latency, batch 1, one thread, on the bundled network: onnxruntime (what the
    robot runs) vs torch eager (the training network, weights from the ONNX file) vs numpy.
 
-Targets (issue 5): tick compute p99 < 1 ms; onnxruntime decision p50 ≤ 15 µs; no overruns at
-100 Hz in a 60 s HIL run. This machine is shared (2 cores): the load average is printed too.
+Targets (issues 5 and 12): tick compute p99 < 1 ms, decision ticks included; onnxruntime
+decision p50 ≤ 15 µs; no overruns at 100 Hz in a quiet 60 s HIL run. This machine is shared
+(2 cores): the load average is printed too.
 """
 
 from __future__ import annotations
