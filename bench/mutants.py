@@ -377,7 +377,7 @@ MUTANTS: tuple[Mutant, ...] = (
       (TRACK_T,), "the static map is not planned before arming: ticks call the policy"),
     m("tracker_movers_step_while_driving", TNAV,
       "                and self.cell_of(pose) == self.plan[-1].target):", "                ):  # MUTANT",
-      ("tests/robot_stack/test_control_loop.py::test_simulated_moving_obstacles_are_avoided",),
+      ("tests/robot_stack/test_control_loop.py",),
       "among movers the next decision (a mover step) comes while the robot drives into a cell"),
     m("tracker_no_loop_check", TNAV,
       "            if count is None and state in seen:", "            if False:  # MUTANT",

@@ -141,9 +141,11 @@ def test_three_robots_behind_one_router_each_obey_only_their_operator(tmp_path: 
         assert status("r3")["state"] == "driving"
 
         # a goal reaches exactly the robot named
-        moved = command("alice", "r3", "goal", "2,2")
+        # (2,2), then back out to (28,28): the tracker drives to (2,2) in seconds, and r3 must
+        # still be driving when the test ends
+        moved = command("alice", "r3", "goal", "2,2", "28,28")
         assert moved.returncode == 0, moved.stderr
-        _wait(lambda: status("r3").get("goals") == [[2, 2]], 5, "r3's new goal")
+        _wait(lambda: status("r3").get("goals") == [[2, 2], [28, 28]], 5, "r3's new goals")
         assert status("r1")["goals"] == [[28, 28]]
         assert status("r2")["goals"] == [[28, 28]]
 
