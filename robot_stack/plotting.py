@@ -75,8 +75,11 @@ def plot_grid(ax: Any, grid: GridMap, paths: Mapping[str, Sequence[Sequence[floa
         if len(xy) == 0:
             continue
         colour = PATH_COLOURS[k % len(PATH_COLOURS)]
-        ax.plot(xy[:, 0], xy[:, 1], "-", color=colour, linewidth=2.2, alpha=0.9, label=label, zorder=4,
-                solid_capstyle="round", solid_joinstyle="round")
+        # each path thinner than the one before, so paths that coincide (a plan and the robot
+        # that drove it) stay visible as layers instead of the last one hiding the others
+        width = max(1.4, 6.0 - 2.3 * k)
+        ax.plot(xy[:, 0], xy[:, 1], "-", color=colour, linewidth=width, alpha=0.55 if k == 0 else 0.9,
+                label=label, zorder=4, solid_capstyle="round", solid_joinstyle="round")
         if len(xy) <= 400:
             ax.plot(xy[:, 0], xy[:, 1], "o", color=colour, markersize=2.5, zorder=4)
     start = grid.start if start is None else start
