@@ -133,3 +133,22 @@ def test_importing_telemetry_loads_neither_zenoh_nor_matplotlib():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                           timeout=60)
     assert done.stdout.strip() == "[]"
+
+
+def test_a_field_added_with_a_default_may_be_missing_but_no_other() -> None:
+    import math
+
+    from robot_stack.telemetry.records import MissionRecord, TelemetryDecodeError
+
+    mission = MissionRecord(t_s=1.0, robot_id="r1", map_spec="paper-env2", map_seed=0, cell_size_m=0.25,
+                            origin_x_m=0.0, origin_y_m=0.0, start=[0, 0], goal=[28, 28], planned_cells=[],
+                            policy="idqn", loop_rate_hz=100.0, eta_s=39.2, remaining_m=14.0)
+    old = mission.to_dict()
+    del old["eta_s"], old["remaining_m"]  # what a writer from before the arrival estimate sent
+    decoded = MissionRecord.from_dict(old)
+    assert math.isnan(decoded.eta_s)
+    assert math.isnan(decoded.remaining_m)
+    assert MissionRecord.from_dict(mission.to_dict()) == mission
+    del old["goal"]
+    with pytest.raises(TelemetryDecodeError, match="field 'goal' is missing"):
+        MissionRecord.from_dict(old)
