@@ -53,6 +53,33 @@ from robot_stack.kinematics import DiffDriveGeometry, Pose2D, odometry_increment
 
 FloatArray = NDArray[np.float64]
 
+def _propagate(P: FloatArray, f02: float, f12: float, g: tuple[tuple[float, float], ...], m_l: float,
+               m_r: float, q_b: float) -> FloatArray:
+    """P' = F P Fᵀ + G M Gᵀ + Q_b, symmetrised, for this filter's F (the identity but for
+    F[0,2] = f02, F[1,2] = f12 and a zero row and column for ω), M = diag(m_l, m_r) and
+    Q_b = q_b at the bias. Written out in floats: it runs every tick, where a dozen small numpy
+    calls cost 150 µs on cold caches in the HIL process against 17 µs in a warm loop (the
+    matrix form is the test's reference, `tests/robot_stack/test_ekf.py`)."""
+    p = P.tolist()
+    r2 = p[2]
+    rows = ([a + f02 * b for a, b in zip(p[0], r2, strict=True)],
+            [a + f12 * b for a, b in zip(p[1], r2, strict=True)],
+            list(r2), [0.0] * 5, list(p[4]))  # F P
+    for row in rows:  # (F P) Fᵀ
+        row[0] += f02 * row[2]
+        row[1] += f12 * row[2]
+        row[3] = 0.0
+    out = [[0.0] * 5 for _ in range(5)]
+    for i in range(5):
+        gi_l, gi_r, ri, oi = m_l * g[i][0], m_r * g[i][1], rows[i], out[i]
+        for j in range(i, 5):
+            v = 0.5 * (ri[j] + rows[j][i]) + gi_l * g[j][0] + gi_r * g[j][1]
+            oi[j] = v
+            out[j][i] = v
+    out[4][4] += q_b
+    return np.array(out)
+
+
 # χ² quantiles at p = 0.999 for 1, 2, 3 degrees of freedom: outliers beyond these are rejected.
 CHI2_999 = {1: 10.828, 2: 13.816, 3: 16.266}
 
@@ -139,31 +166,25 @@ class WheelOdometryEkf:
             d_left_rad = d_right_rad = 0.0
         r, b = self.geometry.wheel_radius_m, self.geometry.wheel_separation_m
         ds, dpsi = odometry_increment(self.geometry, d_left_rad, d_right_rad)
-        psi = float(self.x[2])
+        x0, y0, psi, _, bias = self.x.tolist()
         theta = psi + dpsi / 2.0
         c, s = math.cos(theta), math.sin(theta)
 
-        F = np.eye(5)
-        F[0, 2], F[1, 2], F[3, 3] = -ds * s, ds * c, 0.0
-        G = np.array([[c / 2 + ds * s / (2 * b), c / 2 - ds * s / (2 * b)],
-                      [s / 2 - ds * c / (2 * b), s / 2 + ds * c / (2 * b)],
-                      [-1 / b, 1 / b],
-                      [-1 / (b * dt_s), 1 / (b * dt_s)],
-                      [0.0, 0.0]])
         n = self.noise
         floor = n.wheel_floor_std_m**2
         if not accepted:
             # we do not know how the wheels moved in this step: assume up to the limit
             floor += (r * (limit or 0.0)) ** 2
-        M = np.diag([n.wheel_var_per_m * abs(r * d_left_rad) + floor,
-                     n.wheel_var_per_m * abs(r * d_right_rad) + floor])
-        Q = np.zeros((5, 5))
-        Q[4, 4] = n.gyro_bias_walk_rad_s2**2 * dt_s
-
-        self.x = np.array([self.x[0] + ds * c, self.x[1] + ds * s, wrap_angle(psi + dpsi),
-                           dpsi / dt_s, self.x[4]])
-        self.P = F @ self.P @ F.T + G @ M @ G.T + Q
-        self.P = (self.P + self.P.T) / 2.0
+        m_l = n.wheel_var_per_m * abs(r * d_left_rad) + floor
+        m_r = n.wheel_var_per_m * abs(r * d_right_rad) + floor
+        # G (∂f/∂u, module docstring), row by row
+        g = ((c / 2 + ds * s / (2 * b), c / 2 - ds * s / (2 * b)),
+             (s / 2 - ds * c / (2 * b), s / 2 + ds * c / (2 * b)),
+             (-1 / b, 1 / b),
+             (-1 / (b * dt_s), 1 / (b * dt_s)),
+             (0.0, 0.0))
+        self.x = np.array([x0 + ds * c, y0 + ds * s, wrap_angle(psi + dpsi), dpsi / dt_s, bias])
+        self.P = _propagate(self.P, -ds * s, ds * c, g, m_l, m_r, n.gyro_bias_walk_rad_s2**2 * dt_s)
         return accepted
 
     # --- updates ------------------------------------------------------------------------
@@ -225,6 +246,5 @@ class WheelOdometryEkf:
 
     # --- output -------------------------------------------------------------------------
     def estimate(self) -> PoseEstimate:
-        cov = tuple(float(v) for v in self.P[:3, :3].ravel())
-        return PoseEstimate(Pose2D(float(self.x[0]), float(self.x[1]), float(self.x[2])), cov,
-                            float(self.x[3]), float(self.x[4]))
+        x, y, yaw, w, bias = self.x.tolist()
+        return PoseEstimate(Pose2D(x, y, yaw), tuple(self.P[:3, :3].ravel().tolist()), w, bias)

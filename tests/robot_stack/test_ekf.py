@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 from filterpy.kalman import ExtendedKalmanFilter
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from robot_stack.estimation.ekf import CHI2_999, EkfNoise, WheelOdometryEkf
 from robot_stack.kinematics import DiffDriveGeometry, Pose2D, wrap_angle
@@ -219,3 +221,26 @@ def test_nees_is_consistent_over_seeded_runs() -> None:
     mean = float(np.mean(nees))
     # χ²(72) 0.5 % and 99.5 % quantiles are 45.4 and 104.0; divided by N = 24
     assert 45.4 / n_runs < mean < 104.0 / n_runs, mean
+
+
+@settings(max_examples=200)
+@given(st.integers(0, 2**32 - 1), st.floats(-0.05, 0.05), st.floats(-math.pi, math.pi), st.floats(0.001, 0.1))
+def test_the_written_out_covariance_step_is_the_matrix_formula(seed: int, ds: float, theta: float,
+                                                                dt: float) -> None:
+    from robot_stack.estimation.ekf import _propagate
+
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(5, 5))
+    P = a @ a.T
+    b, c, s = 0.3, math.cos(theta), math.sin(theta)
+    g = ((c / 2 + ds * s / (2 * b), c / 2 - ds * s / (2 * b)),
+         (s / 2 - ds * c / (2 * b), s / 2 + ds * c / (2 * b)),
+         (-1 / b, 1 / b), (-1 / (b * dt), 1 / (b * dt)), (0.0, 0.0))
+    m_l, m_r, q_b = rng.uniform(0, 1e-4, 3)
+    F = np.eye(5)
+    F[0, 2], F[1, 2], F[3, 3] = -ds * s, ds * c, 0.0
+    G, M, Q = np.array(g), np.diag([m_l, m_r]), np.zeros((5, 5))
+    Q[4, 4] = q_b
+    reference = F @ P @ F.T + G @ M @ G.T + Q
+    reference = (reference + reference.T) / 2.0
+    assert np.allclose(_propagate(P, -ds * s, ds * c, g, m_l, m_r, q_b), reference, rtol=1e-12, atol=1e-15)
