@@ -379,7 +379,7 @@ MUTANTS: tuple[Mutant, ...] = (
       "                and self.cell_of(pose) == self.plan[-1].target):", "                ):  # MUTANT",
       ("tests/robot_stack/test_control_loop.py",),
       "among movers the next decision (a mover step) comes while the robot drives into a cell"),
-    m("tracker_no_loop_check", TNAV,
+    m("tracker_no_loop_check", "robot_stack/navigator.py",
       "            if count is None and state in seen:", "            if False:  # MUTANT",
       (TRACK_T,), "a policy that circles on a static map is planned until the step limit"),
 )

@@ -30,10 +30,9 @@ from numpy.typing import NDArray
 from robot_stack.campaign.measure import GroundTruthFile
 from robot_stack.errors import RobotStackError, UserInputError
 from robot_stack.kinematics import DiffDriveGeometry, Pose2D, forward, wrap_angle
-from robot_stack.navigation.actions import step_cells
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.trajectory import RobotParams
-from robot_stack.policy import Observation, Policy
+from robot_stack.policy import Policy
 
 
 class SimFirmwareError(RobotStackError):
@@ -168,33 +167,14 @@ def read_ground_truth(path: Path) -> list[dict[str, Any]]:
 def rollout(policy: Policy, grid: GridMap, start: Cell, heading: int, goal: Cell,
             max_steps: int | None = None) -> tuple[list[Cell], bool]:
     """The cells the policy visits on the grid from (start, heading) with no physics: what the
-    robot would do if every primitive were exact. Returns (cells, reached_goal); stops at a
-    blocked action, the goal, or `max_steps` (default 4·width·height)."""
-    from robot_stack.navigation.observation import encode
-    from robot_stack.navigation.planners import geodesic_distance
+    robot would do if every primitive were exact (the tracker's own rollout,
+    `NavigatorBase.rollout`). Returns (cells, reached_goal); stops at a blocked action, the
+    goal, a state the policy comes back to (it would circle), or after `max_steps` decisions."""
+    from robot_stack.navigator import NavigatorBase, path_of
 
-    spec = policy.spec
-    occupied = np.asarray(grid.occupied)
-    geo = (geodesic_distance(grid, goal, spec.action_set.connectivity)
-           if "geodesic" in spec.observation.features else None)
-    cell, path = start, [start]
-    limit = max_steps or 4 * grid.width * grid.height
-    for _ in range(limit):
-        if cell == goal:
-            return path, True
-        vec = encode(spec.observation, occupied, np.array([cell]), np.array([goal]), np.array([heading]),
-                     movers=np.zeros((1, 0, 2), dtype=np.int64), geodesic=geo)[0]
-        action = policy.act(Observation(vec, cell, heading, goal))
-        target, new_heading, blocked = step_cells(spec.action_set, occupied, np.array([cell]),
-                                                  np.array([heading]), np.array([action]))
-        if bool(blocked[0]):
-            return path, False
-        heading = int(new_heading[0])
-        nxt = (int(target[0, 0]), int(target[0, 1]))
-        if nxt != cell:
-            path.append(nxt)
-            cell = nxt
-    return path, cell == goal
+    nav = NavigatorBase(grid, [goal], policy)
+    plan = nav.rollout(start, heading, nav.skip_reached(start, 0, nav.goals), count=max_steps)
+    return path_of(start, plan.steps), plan.end.kind == "goal"
 
 
 # ------------------------------------------------------------------------------------------

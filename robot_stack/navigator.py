@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robot_stack.kinematics import Pose2D
-from robot_stack.navigation.actions import MotionKind, MotionPrimitive
+from robot_stack.navigation.actions import MotionKind, MotionPrimitive, step_cells
 from robot_stack.navigation.grid import Cell, GridMap
 from robot_stack.navigation.observation import encode
 from robot_stack.policy import Observation, Policy
@@ -54,6 +54,53 @@ class NoObstacles:
 
     def step(self, robot_cell: Cell) -> None:
         return None
+
+
+@dataclass(frozen=True)
+class PlanStep:
+    """One decision of the plan: at (cell, heading) going to goals[goal_index], the policy chose
+    `action`; the robot then drives into `target` facing `new_heading`. `wait`: a mover stood
+    in the target, so the robot holds instead."""
+
+    cell: Cell
+    heading: int
+    goal_index: int
+    action: int
+    name: str
+    q_values: tuple[float, ...]
+    target: Cell
+    new_heading: int
+    wait: bool = False
+
+
+@dataclass(frozen=True)
+class PlanEnd:
+    """How a rollout ended: "goal" (the last goal reached), "more" (it stopped after the
+    decisions it was asked for), "blocked" (`reason` says why the robot must stop there), or
+    "error" (deciding raised `error`: raised in the tick that reaches that point, so the loop
+    stops the wheels with the cause it maps the error to, as if it had been raised there)."""
+
+    kind: str
+    reason: str = ""
+    error: Exception | None = None
+
+
+@dataclass(frozen=True)
+class Rollout:
+    steps: tuple[PlanStep, ...]
+    end: PlanEnd
+    cell: Cell       # where the robot is after the last step
+    heading: int
+    goal_index: int
+
+
+def path_of(start: Cell, steps: Sequence[PlanStep]) -> list[Cell]:
+    """The cells a sequence of planned decisions visits, from `start`."""
+    cells = [start]
+    for step in steps:
+        if step.target != cells[-1]:
+            cells.append(step.target)
+    return cells
 
 
 @dataclass(frozen=True)
@@ -93,6 +140,7 @@ class NavigatorBase:
         self.goals = list(goals)
         self.policy = policy
         self.obstacles = obstacles or NoObstacles()
+        self.static = isinstance(self.obstacles, NoObstacles)
         self.goal_index = 0
         self.decisions = 0
         self.waits = 0
@@ -175,6 +223,75 @@ class NavigatorBase:
         """The policy input for the robot at (cell, heading), with the current movers."""
         return self.observe_at(cell, heading, self.goal, self._geodesic[self.goal_index],
                                self.obstacles.cells())
+
+    @staticmethod
+    def skip_reached(cell: Cell, goal_index: int, goals: Sequence[Cell]) -> int:
+        while goal_index < len(goals) and cell == goals[goal_index]:
+            goal_index += 1
+        return goal_index
+
+    def rollout(self, cell: Cell, heading: int, goal_index: int = 0, goals: tuple[Cell, ...] | None = None,
+                geodesic: tuple[NDArray[np.float64] | None, ...] | None = None,
+                count: int | None = None) -> Rollout:
+        """The policy rolled out on the grid with training's step rule (`step_cells`), from
+        (cell, heading) towards goals[goal_index:]: `count` decisions (among movers, which step
+        before each), or to the last goal (None). Without a count it stops where a (cell,
+        heading, goal) comes back, as a deterministic policy on a static map then circles
+        forever. `goals` and their `geodesic` fields default to the mission's. Reads only its
+        arguments, the static map, the policy and the obstacle feed, so it may run off the loop
+        thread (the tracker's worker)."""
+        if goals is None:
+            goals, geodesic = tuple(self.goals), tuple(self._geodesic)
+        assert geodesic is not None
+        action_set = self.policy.spec.action_set
+        seen: set[tuple[Cell, int, int]] = set()
+        steps: list[PlanStep] = []
+        limit = count if count is not None else 8 * self.grid.width * self.grid.height * len(goals) + 1
+        while len(steps) < limit:
+            if goal_index >= len(goals):
+                return Rollout(tuple(steps), PlanEnd("goal"), cell, heading, goal_index)
+            state = (cell, heading, goal_index)
+            if count is None and state in seen:
+                why = (f"the policy returns to {cell} facing {heading * 45}° without reaching "
+                       f"{goals[goal_index]}: on this static map it would circle forever")
+                return Rollout(tuple(steps), PlanEnd("blocked", why), cell, heading, goal_index)
+            seen.add(state)
+            try:
+                obs, action = self._decide_one(cell, heading, goals[goal_index], geodesic[goal_index])
+            except Exception as exc:
+                return Rollout(tuple(steps), PlanEnd("error", str(exc), exc), cell, heading, goal_index)
+            target_a, heading_a, blocked = step_cells(action_set, self._occupied, np.array([cell]),
+                                                      np.array([heading]), np.array([action]))
+            target = (int(target_a[0, 0]), int(target_a[0, 1]))
+            name = action_set.names[action]
+            if bool(blocked[0]):
+                why = f"{name}: action drives from {cell} into blocked cell {target}"
+                return Rollout(tuple(steps), PlanEnd("blocked", why), cell, heading, goal_index)
+            wait = target != cell and target in obs.movers
+            new_heading = int(heading_a[0])
+            step = PlanStep(cell, heading, goal_index, action, name, self.policy.last_q_values,
+                            cell if wait else target, heading if wait else new_heading, wait)
+            steps.append(step)
+            cell, heading = step.target, step.new_heading
+            goal_index = self.skip_reached(cell, goal_index, goals)
+        return Rollout(tuple(steps), PlanEnd("goal" if goal_index >= len(goals) else "more"), cell, heading,
+                       goal_index)
+
+    def _decide_one(self, cell: Cell, heading: int, goal: Cell,
+                    geodesic: NDArray[np.float64] | None) -> tuple[Observation, int]:
+        """One observation and policy call (the movers step first, as in training)."""
+        if not self.static:
+            self.obstacles.step(cell)
+        t0 = perf_counter()
+        obs = self.observe_at(cell, heading, goal, geodesic, self.obstacles.cells())
+        t1 = perf_counter()
+        action = self.policy.act(obs)
+        self.observe_s.append(t1 - t0)
+        self.act_s.append(perf_counter() - t1)
+        n = self.policy.spec.action_set.n
+        if not 0 <= action < n:
+            raise ValueError(f"policy returned action {action}, outside 0..{n - 1}")
+        return obs, action
 
     # the loop's side (the subclasses')
     @property

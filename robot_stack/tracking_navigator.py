@@ -37,60 +37,26 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from time import perf_counter
-
-import numpy as np
-from numpy.typing import NDArray
 
 from robot_stack.kinematics import Pose2D
-from robot_stack.navigation.actions import MotionKind, step_cells
+from robot_stack.navigation.actions import MotionKind
 from robot_stack.navigation.grid import Cell, GridMap
-from robot_stack.navigator import BlockedAction, Decision, NavigatorBase, NoObstacles, ObstacleFeed
-from robot_stack.policy import Observation, Policy
+from robot_stack.navigator import (
+    BlockedAction,
+    Decision,
+    NavigatorBase,
+    ObstacleFeed,
+    PlanEnd,
+    PlanStep,
+    Rollout,
+    path_of,
+)
+from robot_stack.policy import Policy
 from robot_stack.primitives import heading_index
 from robot_stack.tracking import TrajectoryTracker
 
 DECIDE_THREAD = "rs-decide"
 SETTLE_S = 2.0  # after the reference ends, how long the robot may take to settle within tolerance
-
-
-@dataclass(frozen=True)
-class PlanStep:
-    """One decision of the plan: at (cell, heading) going to goals[goal_index], the policy chose
-    `action`; the robot then drives into `target` facing `new_heading`. `wait`: a mover stood
-    in the target, so the robot holds instead."""
-
-    cell: Cell
-    heading: int
-    goal_index: int
-    action: int
-    name: str
-    q_values: tuple[float, ...]
-    target: Cell
-    new_heading: int
-    wait: bool = False
-
-
-@dataclass(frozen=True)
-class PlanEnd:
-    """How a rollout ended: "goal" (the last goal reached), "more" (it stopped after the
-    decisions it was asked for), "blocked" (`reason` says why the robot must stop there), or
-    "error" (deciding raised `error`: raised in the tick that reaches that point, so the loop
-    stops the wheels with the cause it maps the error to, as if it had been raised there)."""
-
-    kind: str
-    reason: str = ""
-    error: Exception | None = None
-
-
-@dataclass(frozen=True)
-class Rollout:
-    steps: tuple[PlanStep, ...]
-    end: PlanEnd
-    cell: Cell       # where the robot is after the last step
-    heading: int
-    goal_index: int
 
 
 class _Worker:
@@ -165,7 +131,6 @@ class TrackingNavigator(NavigatorBase):
         super().__init__(grid, goals, policy, obstacles)
         self.tracker = tracker
         self.hold_s = hold_s
-        self.static = isinstance(self.obstacles, NoObstacles)
         self.plan: list[PlanStep] = []      # every decision planned so far (tags index it)
         self._end: PlanEnd | None = None    # how the plan ends, once it is known
         self._state: tuple[Cell, int, int] | None = None  # (cell, heading, goal index) after the plan
@@ -188,76 +153,15 @@ class TrackingNavigator(NavigatorBase):
         self.prepared = True
         self._worker.start()
         cell, heading = self.cell_of(pose), heading_index(pose.yaw_rad)
-        goal_index = self._skip_reached(cell, 0, self.goals)
+        goal_index = self.skip_reached(cell, 0, self.goals)
         self._state = (cell, heading, goal_index)
         if goal_index >= len(self.goals):
             self._end = PlanEnd("goal")
             self.tracker.mark(-1)
             return
-        self._integrate(self._rollout(cell, heading, goal_index, tuple(self.goals), tuple(self._geodesic),
+        self._integrate(self.rollout(cell, heading, goal_index, tuple(self.goals), tuple(self._geodesic),
                                       None if self.static else 1))
         self.first_eta_s = self.tracker.remaining_s() if self.static else None
-
-    @staticmethod
-    def _skip_reached(cell: Cell, goal_index: int, goals: Sequence[Cell]) -> int:
-        while goal_index < len(goals) and cell == goals[goal_index]:
-            goal_index += 1
-        return goal_index
-
-    def _rollout(self, cell: Cell, heading: int, goal_index: int, goals: tuple[Cell, ...],
-                 geodesic: tuple[NDArray[np.float64] | None, ...], count: int | None) -> Rollout:
-        """Decide from (cell, heading) towards goals[goal_index:]: `count` decisions (movers),
-        or to the last goal (None). Runs on the worker thread or inline; reads only its
-        arguments, the static map, the policy and the obstacle feed."""
-        action_set = self.policy.spec.action_set
-        seen: set[tuple[Cell, int, int]] = set()
-        steps: list[PlanStep] = []
-        limit = count if count is not None else 8 * self.grid.width * self.grid.height * len(goals) + 1
-        while len(steps) < limit:
-            if goal_index >= len(goals):
-                return Rollout(tuple(steps), PlanEnd("goal"), cell, heading, goal_index)
-            state = (cell, heading, goal_index)
-            if count is None and state in seen:
-                why = (f"the policy returns to {cell} facing {heading * 45}° without reaching "
-                       f"{goals[goal_index]}: on this static map it would circle forever")
-                return Rollout(tuple(steps), PlanEnd("blocked", why), cell, heading, goal_index)
-            seen.add(state)
-            try:
-                obs, action = self._decide_one(cell, heading, goals[goal_index], geodesic[goal_index])
-            except Exception as exc:
-                return Rollout(tuple(steps), PlanEnd("error", str(exc), exc), cell, heading, goal_index)
-            target_a, heading_a, blocked = step_cells(action_set, self._occupied, np.array([cell]),
-                                                      np.array([heading]), np.array([action]))
-            target = (int(target_a[0, 0]), int(target_a[0, 1]))
-            name = action_set.names[action]
-            if bool(blocked[0]):
-                why = f"{name}: action drives from {cell} into blocked cell {target}"
-                return Rollout(tuple(steps), PlanEnd("blocked", why), cell, heading, goal_index)
-            wait = target != cell and target in obs.movers
-            new_heading = int(heading_a[0])
-            step = PlanStep(cell, heading, goal_index, action, name, self.policy.last_q_values,
-                            cell if wait else target, heading if wait else new_heading, wait)
-            steps.append(step)
-            cell, heading = step.target, step.new_heading
-            goal_index = self._skip_reached(cell, goal_index, goals)
-        return Rollout(tuple(steps), PlanEnd("goal" if goal_index >= len(goals) else "more"), cell, heading,
-                       goal_index)
-
-    def _decide_one(self, cell: Cell, heading: int, goal: Cell,
-                    geodesic: NDArray[np.float64] | None) -> tuple[Observation, int]:
-        """One observation and policy call (the movers step first, as in training)."""
-        if not self.static:
-            self.obstacles.step(cell)
-        t0 = perf_counter()
-        obs = self.observe_at(cell, heading, goal, geodesic, self.obstacles.cells())
-        t1 = perf_counter()
-        action = self.policy.act(obs)
-        self.observe_s.append(t1 - t0)
-        self.act_s.append(perf_counter() - t1)
-        n = self.policy.spec.action_set.n
-        if not 0 <= action < n:
-            raise ValueError(f"policy returned action {action}, outside 0..{n - 1}")
-        return obs, action
 
     def _integrate(self, rollout: Rollout) -> None:
         """Append a rollout's decisions to the plan and their motion to the reference."""
@@ -289,7 +193,7 @@ class TrackingNavigator(NavigatorBase):
         self._job_seq += 1
         self._waiting = self._job_seq
         self._worker.submit(self._job_seq,
-                            lambda: self._rollout(cell, heading, goal_index, goals, geodesic, count))
+                            lambda: self.rollout(cell, heading, goal_index, goals, geodesic, count))
 
     # --- the loop's side ---------------------------------------------------------------------
     @property
@@ -368,7 +272,7 @@ class TrackingNavigator(NavigatorBase):
         self._end = None
         self._settled = False
         self._ended_at = None
-        self.goal_index = self._skip_reached(cell, 0, self.goals)
+        self.goal_index = self.skip_reached(cell, 0, self.goals)
         self._state = (cell, heading, self.goal_index)
         if self.goal_index >= len(self.goals):
             self._end = PlanEnd("goal")
@@ -403,8 +307,4 @@ class TrackingNavigator(NavigatorBase):
         """The cells the plan visits, from the start cell (after `prepare`)."""
         if not self.plan:
             return [self._state[0]] if self._state is not None else []
-        cells = [self.plan[0].cell]
-        for step in self.plan:
-            if step.target != cells[-1]:
-                cells.append(step.target)
-        return cells
+        return path_of(self.plan[0].cell, self.plan)
