@@ -57,6 +57,7 @@ class CompareConfig:
     features: tuple[str, ...] | None = None
     action_set: str | None = None
     window: int | None = None
+    distance: str | None = None
     overrides: tuple[tuple[str, Any], ...] = ()  # --set FIELD=VALUE for every learner
     n_envs: int | None = None
     command: str | None = None  # the command line that regenerates the report (written at its top)
@@ -76,7 +77,7 @@ def scenario_env(spec: str, moving: int, cfg: CompareConfig | None = None) -> En
     overrides (default: the `ours` profile)."""
     cfg = cfg or CompareConfig()
     return cfg.chosen_profile.env(spec, moving, features=cfg.features, action_set=cfg.action_set,
-                                  reward=cfg.reward, window=cfg.window)
+                                  reward=cfg.reward, window=cfg.window, distance=cfg.distance)
 
 
 TASK_FN = "training.compare:run_task"
@@ -123,6 +124,7 @@ def run_task(config: dict[str, Any], artifact_dir: Path) -> dict[str, Any]:
         ep, summary = evaluate_policy_episodes(artifact_dir, env_cfg, episodes, eval_seed)
         summary["train_wall_s"] = trained["train_wall_s"]
         summary["env_steps"] = trained["env_steps"]
+        summary["train_episodes"] = trained["episodes"]
         summary["stopped_by"] = trained["stopped_by"]
         t = trained.get("target")
         kept = ("success", "reached", "env_steps_to_target", "wall_s_to_target", "success_rate", "interval",
@@ -217,8 +219,8 @@ def run_compare(cfg: CompareConfig, out: Path, log: Any = sys.stderr) -> dict[st
     config = {"envs": list(cfg.envs), "moving": list(cfg.moving), "seeds": cfg.seeds,
               "methods": list(cfg.methods), "profile": profile.name,
               "overrides": {"reward": cfg.reward, "features": list(cfg.features) if cfg.features else None,
-                            "action_set": cfg.action_set, "window": cfg.window, "set": dict(cfg.overrides),
-                            "n_envs": cfg.n_envs},
+                            "action_set": cfg.action_set, "window": cfg.window, "distance": cfg.distance,
+                            "set": dict(cfg.overrides), "n_envs": cfg.n_envs},
               "budget": budget, "eval_episodes": cfg.eval_episodes,
               "reward": cfg.reward or profile.reward, "overall": overall, "command": cfg.command}
     from training import paper_tables

@@ -52,7 +52,8 @@ NOTES = {
               "trajectory the robot drives (metres at 0.25 m cells; the paper's cm give no cell size, "
               "so the two columns are not in the same unit). Training time is wall seconds to the "
               "target success where a target was set (`--target-success`), otherwise the budget "
-              "actually used; the paper's 'training time' names no target.",
+              "actually used; the paper's 'training time' names no target. Episodes trained: those a "
+              "run finished before its target, its budget or its wall cap (`--max-wall-s`) stopped it.",
     "table7": "Success: held-out episodes that reach the goal. Obstacle avoidance: episodes that end "
               "without any collision (reached or timed out), our reading of the paper's column. Path "
               "length: cells driven in successful episodes. Computation: one decision, encode + one "
@@ -96,6 +97,8 @@ def table6(profile: str, scenarios: Sequence[dict[str, Any]]) -> list[dict[str, 
                 "path_distance_m": _summary(_per_seed(sc, method, "path_distance_m")),
                 "travel_time_s": _summary(_per_seed(sc, method, "travel_time_s")),
                 "train_wall_s": _summary(_per_seed(sc, method, "train_wall_s")),
+                # what a capped run (--max-wall-s) got through of its episode budget
+                "train_episodes": _summary(_per_seed(sc, method, "train_episodes")),
                 # seeds that reached the target / seeds that had one; the time and steps of those
                 # that reached it (the others ran their whole budget: "not reached")
                 "target_reached": f"{len(reached)}/{len(targeted)}" if targeted else None,
@@ -209,7 +212,8 @@ COLUMNS: dict[str, tuple[list[tuple[str, str]], list[tuple[str, str]]]] = {
     "table4": ([("episodes", "episodes"), ("episode_reward", "episode reward"), ("steps", "steps"),
                 ("initial_q", "initial Q")], []),
     "table6": ([("path_distance_m", "path distance (m)"), ("travel_time_s", "travel time (s)"),
-                ("train_wall_s", "training (s)"), ("target_reached", "target reached"),
+                ("train_wall_s", "training (s)"), ("train_episodes", "episodes trained"),
+                ("target_reached", "target reached"),
                 ("target_wall_s", "to target (s)"), ("target_env_steps", "to target (steps)")],
                [("path_distance_cm", "distance (cm)"), ("travel_time_s", "time (s)"),
                 ("training_s", "training (s)")]),

@@ -59,7 +59,7 @@ class Profile:
 
     def env(self, spec: str, moving: int, *, features: tuple[str, ...] | None = None,
             action_set: str | None = None, reward: str | None = None, window: int | None = None,
-            mode: str | None = None) -> EnvConfig:
+            mode: str | None = None, distance: str | None = None) -> EnvConfig:
         """The environment of map `spec` with `moving` movers under this profile; the keyword
         arguments override the profile's own choice (None: the profile's)."""
         chosen = list(features if features is not None else self.features)
@@ -70,7 +70,8 @@ class Profile:
                          action_set=action_set or (self.moving_action_set if moving else self.action_set),
                          observation=ObservationSpec(features=tuple(chosen),
                                                      window=window if window is not None else self.window),
-                         reward=reward or self.reward, distance=self.distance, max_steps=self.max_steps)
+                         reward=reward or self.reward, distance=distance or self.distance,
+                         max_steps=self.max_steps)
 
     def agent(self, method: str, overrides: dict[str, Any] | None = None) -> DQNConfig:
         """The learner `method` (a preset) under this profile, then `overrides` (`--set`)."""

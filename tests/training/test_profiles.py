@@ -140,13 +140,17 @@ def test_bad_compare_options_are_one_line_and_exit_2(tmp_path: Path, args: list[
 def test_compare_with_the_paper_profile_runs_and_records_its_setup(tmp_path: Path) -> None:
     out = tmp_path / "paper"
     r = _run("compare", "--profile", "paper", "--env", "random:8x8:4", "--moving", "0,2", "--methods",
-             "astar,dqn,idqn", "--seeds", "1", "--episodes", "30", "--eval-episodes", "20", "--out", str(out),
-             "--json")
+             "astar,dqn,idqn", "--seeds", "1", "--episodes", "30", "--max-wall-s", "600",
+             "--eval-episodes", "20", "--out", str(out), "--json")
     assert r.returncode == 0, r.stderr
     report = json.loads((out / "report.json").read_text())
     config = report["config"]
     assert config["profile"] == "paper"
-    assert config["budget"] == {"time_budget_s": None, "steps": None, "episodes": 30, "target": None}
+    # the wall cap joins the episode budget: whichever comes first
+    assert config["budget"] == {"time_budget_s": 600.0, "steps": None, "episodes": 30, "target": None}
+    assert "--max-wall-s 600.0" in config["command"]
+    dqn = report["scenarios"][0]["per_seed"]["dqn"][0]
+    assert dqn["train_episodes"] == 30
     assert config["reward"] == "table2"
     for scenario in report["scenarios"]:
         assert "geodesic" not in scenario["observation"]["features"]
@@ -170,3 +174,16 @@ def test_export_from_a_checkpoint_keeps_the_profile_its_distance_and_reward_weig
     assert again["env"] == first["env"]
     assert (again["env"]["distance"], again["env"]["reward_weights"]["smoothness"]) == ("euclidean", 3.0)
     assert again["algorithm"]["profile"] == first["algorithm"]["profile"] == "paper"
+
+
+def test_train_takes_a_distance_and_a_wall_cap_over_its_episode_budget(tmp_path: Path) -> None:
+    out = tmp_path / "t"
+    r = _run("train", "--algo", "dqn", "--env", "random:8x8:4", "--distance", "euclidean", "--episodes",
+             "1000000", "--max-wall-s", "2", "--n-envs", "4", "--eval-episodes", "0", "--no-progress",
+             "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["stopped_by"] == "budget"
+    assert 0 < summary["episodes"] < 1_000_000  # the cap stopped it, not the episodes
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert (manifest["algorithm"]["profile"], manifest["env"]["distance"]) == ("ours", "euclidean")

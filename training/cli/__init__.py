@@ -51,6 +51,10 @@ def add_env_arguments(parser: argparse.ArgumentParser, with_observation: bool = 
                             "occupancy,goal,heading,geodesic)")
         g.add_argument("--window", type=int, default=None,
                        help="local occupancy window (cells, odd; default: the profile's, paper 3, ours 7)")
+        g.add_argument("--distance", choices=("geodesic", "euclidean"), default=None,
+                       help="distance behind Eq. 7's progress term and IDQN's shaping potential: geodesic "
+                            "(around the static obstacles) or euclidean (straight line); default: the "
+                            "profile's (paper euclidean, ours geodesic)")
 
 
 def env_config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None,
@@ -85,7 +89,8 @@ def env_config_from_args(args: argparse.Namespace, base: dict[str, Any] | None =
     actions = (action_set or getattr(args, "action_set", None)
                or (profile.moving_action_set if moving else profile.action_set))
     # a manifest from before profiles has no `distance`: its shaping was geodesic
-    distance = str(base.get("distance", "geodesic")) if base else profile.distance
+    distance = (getattr(args, "distance", None)
+                or (str(base.get("distance", "geodesic")) if base else profile.distance))
     cfg = EnvConfig(map=spec, weights=weights, map_seed=map_seed, mode=mode, moving=moving,
                     action_set=str(actions), observation=observation, reward=scheme, max_steps=max_steps,
                     distance=distance)

@@ -36,6 +36,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="training wall time per run (default: the profile's; ours 60 s)")
     budget.add_argument("--steps", type=int, help="training environment steps per run")
     budget.add_argument("--episodes", type=int, help="training episodes per run (default: paper 1,600)")
+    parser.add_argument("--max-wall-s", type=float, metavar="S",
+                        help="also stop each run after S s of training, whatever the budget above (a cap: "
+                             "the paper's 1,600 one-environment episodes take ~5 min a run on a laptop "
+                             "core); the report counts the runs it stopped")
     parser.add_argument("--eval-episodes", type=int, default=300, help="held-out episodes per (method, seed)")
     target = parser.add_argument_group("time to target")
     target.add_argument("--target-success", type=float, metavar="P",
@@ -54,6 +58,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                                                  "the profile's; paper 3, ours 7)")
     parser.add_argument("--action-set", choices=("grid4", "grid5", "grid8", "diffdrive"), default=None,
                         help="actions of every method (default: the profile's; ours grid5 among movers)")
+    parser.add_argument("--distance", choices=("geodesic", "euclidean"), default=None,
+                        help="distance behind Eq. 7's progress term and IDQN's shaping: geodesic (around "
+                             "static obstacles) or euclidean (default: the profile's; paper euclidean, "
+                             "ours geodesic)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="override an agent field for every learned method, e.g. --set shaping=False")
     parser.add_argument("--table8", metavar="FILE", default=None,
@@ -111,8 +119,8 @@ def command_line(args: argparse.Namespace) -> str:
             "--seeds", str(args.seeds)]
     if args.methods:
         argv += ["--methods", args.methods]
-    for flag in ("time_budget_s", "steps", "episodes", "reward", "features", "window", "action_set",
-                 "n_envs"):
+    for flag in ("time_budget_s", "steps", "episodes", "max_wall_s", "reward", "features", "window",
+                 "action_set", "distance", "n_envs"):
         value = getattr(args, flag)
         if value is not None:
             argv += [f"--{flag.replace('_', '-')}", str(value)]
@@ -148,7 +156,8 @@ def run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.ray not in (None, "local"):
         raise UserInputError("--workers with --ray ADDRESS: the cluster's CPUs decide how many runs go at "
                              "once (--workers sets only a local cluster's size)")
-    for name in ("seeds", "eval_episodes", "time_budget_s", "steps", "episodes", "n_envs", "workers"):
+    for name in ("seeds", "eval_episodes", "time_budget_s", "steps", "episodes", "max_wall_s", "n_envs",
+                 "workers"):
         v = getattr(args, name)
         if v is not None and v <= 0:
             raise UserInputError(f"--{name.replace('_', '-')}: must be positive, got {v}")
@@ -167,12 +176,15 @@ def run(args: argparse.Namespace) -> int:
             profile.agent(method, overrides)  # an unknown field or bad value: one line, exit 2, now
     budget = ({"time_budget_s": args.time_budget_s, "steps": args.steps, "episodes": args.episodes}
               if (args.time_budget_s or args.steps or args.episodes) else profile.budget())
+    if args.max_wall_s is not None:
+        budget["time_budget_s"] = min(budget["time_budget_s"] or args.max_wall_s, args.max_wall_s)
     demos = load_demos(args.table8) if args.table8 else None
     out = writable_dir(args.out)
     cfg = CompareConfig(envs=envs, moving=moving, seeds=args.seeds, methods=methods,
                         time_budget_s=budget["time_budget_s"], steps=budget["steps"],
                         episodes=budget["episodes"], eval_episodes=args.eval_episodes, profile=profile.name,
                         reward=args.reward, features=features, action_set=args.action_set, window=args.window,
+                        distance=args.distance,
                         overrides=tuple(overrides.items()), n_envs=args.n_envs, command=command_line(args),
                         demos=tuple(demos) if demos else (), target=target, workers=args.workers,
                         ray=args.ray, progress=not args.no_progress)

@@ -33,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     budget.add_argument("--time-budget-s", type=float,
                         help="stop after this much wall time (default: 120 s, also with --target-success; "
                              "--profile paper: 1,600 episodes)")
+    parser.add_argument("--max-wall-s", type=float, metavar="S",
+                        help="also stop after S s of training, whatever the budget above (a cap on, e.g., "
+                             "the paper profile's 1,600 episodes)")
     target = parser.add_argument_group("time to target")
     target.add_argument("--target-success", type=float, metavar="P",
                         help="stop once greedy success on held-out episodes has a Wilson 95%% lower bound "
@@ -74,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     env_cfg = env_config_from_args(args)
     if args.n_envs is None:
         args.n_envs = profile.n_envs
-    for name in ("episodes", "steps", "time_budget_s", "n_envs"):
+    for name in ("episodes", "steps", "time_budget_s", "max_wall_s", "n_envs"):
         value = getattr(args, name)
         if value is not None and value <= 0:
             raise UserInputError(f"--{name.replace('_', '-')}: must be positive, got {value}")
@@ -84,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
             args.episodes = profile.episodes
         else:
             args.time_budget_s = 120.0
+    if args.max_wall_s is not None:
+        args.time_budget_s = min(args.time_budget_s or args.max_wall_s, args.max_wall_s)
 
     from training.pipeline import train_and_export
     from training.trainer import TrainConfig
