@@ -85,6 +85,7 @@ ACCESS_T = "tests/robot_stack/test_access.py"
 TRACK, TNAV = "robot_stack/tracking.py", "robot_stack/tracking_navigator.py"
 TRACK_T = "tests/robot_stack/test_tracking.py"
 RT_T = "tests/robot_stack/test_realtime.py"
+VISIT_T = "tests/robot_stack/test_visit_memory.py"
 DQN, REPLAY, NETS = "training/dqn.py", "training/replay.py", "training/networks.py"
 TRAINER, REWARDS, SCHED = "training/trainer.py", "training/rewards.py", "training/schedules.py"
 PARTS_T = "tests/training/test_parts_on.py"
@@ -386,6 +387,21 @@ MUTANTS: tuple[Mutant, ...] = (
     m("tracker_no_loop_check", "robot_stack/navigator.py",
       "            if count is None and state in seen:", "            if False:  # MUTANT",
       (TRACK_T,), "a policy that circles on a static map is planned until the step limit"),
+    # --- the "visits" memory: kept by the runtime as training keeps it (issue 13) ---------------
+    m("visits_not_forgotten_at_a_new_goal", "robot_stack/navigator.py",
+      "                counts[:] = 0\n", "                pass  # MUTANT\n",
+      (VISIT_T,), "a rollout carries one goal's visit counts on to the next goal"),
+    m("visits_counted_after_the_decision", "robot_stack/navigator.py",
+      "        self._count_visit(cell)\n        t0 = perf_counter()",
+      "        t0 = perf_counter()  # MUTANT", (VISIT_T,),
+      "the per-cell executor observes before counting the decision it is making"),
+    m("visits_fresh_at_each_request", TNAV,
+      "lambda: self.rollout(cell, heading, goal_index, goals, geodesic, count, visits))",
+      "lambda: self.rollout(cell, heading, goal_index, goals, geodesic, count, None))  # MUTANT",
+      (VISIT_T,), "among movers each one-decision rollout starts from empty counts"),
+    m("visits_not_reset_in_training", "training/vec_env.py",
+      "            self.visits[idx] = 0\n", "", ("tests/navigation/test_observation_visits.py",),
+      "training's environment carries the counts over into the next episode"),
     # --- the loop's CPU: pinned, and kept out of deep idle states (issue 12) --------------------
     m("loop_not_pinned", APP,
       "            with (frozen_heap(), pinned_cpu(lc.cpu), realtime_loop(loop.clock),",

@@ -18,7 +18,7 @@ import itertools
 import math
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from time import perf_counter  # profiling only: decisions are not timed by the control clock
 from typing import Protocol
 
@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 from robot_stack.kinematics import Pose2D
 from robot_stack.navigation.actions import MotionKind, MotionPrimitive, step_cells
 from robot_stack.navigation.grid import Cell, GridMap
-from robot_stack.navigation.observation import encode
+from robot_stack.navigation.observation import VISIT_CAP, encode
 from robot_stack.policy import Observation, Policy
 from robot_stack.primitives import MotionExecutor
 
@@ -92,6 +92,9 @@ class Rollout:
     cell: Cell       # where the robot is after the last step
     heading: int
     goal_index: int
+    # the "visits" memory after the last step (None: the policy keeps none); a later rollout from
+    # (cell, heading, goal_index) goes on from it
+    visits: NDArray[np.int16] | None = field(default=None, compare=False)
 
 
 def path_of(start: Cell, steps: Sequence[PlanStep]) -> list[Cell]:
@@ -150,6 +153,9 @@ class NavigatorBase:
         self.act_s: deque[float] = deque(maxlen=10_000)
         self._occupied = np.asarray(grid.occupied)
         self._geodesic = self._geodesic_fields(self.goals)
+        self._memory = "visits" in policy.spec.observation.features
+        self._visits: NDArray[np.int16] | None = None  # the live memory (per-cell executor)
+        self._visits_key: tuple[int, int] | None = None  # (goal offer applied, goal index) it counts for
         self._offered: GoalUpdate | None = None  # written by offer_goals (any thread)
         self._applied_seq = 0
         self._seqs = itertools.count(1)  # next() on a count is atomic: callers need no lock
@@ -211,18 +217,37 @@ class NavigatorBase:
         return self.grid.world_to_cell(pose.x_m, pose.y_m)
 
     def observe_at(self, cell: Cell, heading: int, goal: Cell, geodesic: NDArray[np.float64] | None,
-                   movers: Sequence[Cell]) -> Observation:
-        """The policy input for the robot at (cell, heading) going to `goal`, with `movers`."""
+                   movers: Sequence[Cell], visits: NDArray[np.int16] | None = None) -> Observation:
+        """The policy input for the robot at (cell, heading) going to `goal`, with `movers` (and
+        the goal's `visits` memory, for a policy that observes it)."""
         spec = self.policy.spec.observation
         mover_array = np.asarray(movers, dtype=np.int64).reshape(1, -1, 2)
         vector = encode(spec, self._occupied, np.array([cell]), np.array([goal]), np.array([heading]),
-                        movers=mover_array, geodesic=geodesic)[0]
+                        movers=mover_array, geodesic=geodesic, visits=visits)[0]
         return Observation(vector, cell, heading, goal, tuple(movers))
 
     def observe(self, cell: Cell, heading: int) -> Observation:
-        """The policy input for the robot at (cell, heading), with the current movers."""
+        """The policy input for the robot at (cell, heading), with the current movers and the
+        live visit memory."""
         return self.observe_at(cell, heading, self.goal, self._geodesic[self.goal_index],
-                               self.obstacles.cells())
+                               self.obstacles.cells(), self._visits)
+
+    # --- the "visits" memory: decisions per cell since the current goal became the goal, as
+    # training counts them per episode (one goal); reset when a goal is reached or replaced
+    def new_visits(self) -> NDArray[np.int16] | None:
+        """Fresh counts for a goal (None: the policy keeps no memory)."""
+        return np.zeros(self._occupied.shape, dtype=np.int16) if self._memory else None
+
+    def _count_visit(self, cell: Cell) -> None:
+        """The live memory before a decision in `cell` (the per-cell executor's)."""
+        if not self._memory:
+            return
+        key = (self._applied_seq, self.goal_index)
+        if self._visits is None or key != self._visits_key:
+            self._visits, self._visits_key = self.new_visits(), key
+        assert self._visits is not None
+        if self.grid.in_bounds(cell):
+            self._visits[cell[1], cell[0]] += 1
 
     @staticmethod
     def skip_reached(cell: Cell, goal_index: int, goals: Sequence[Cell]) -> int:
@@ -232,58 +257,68 @@ class NavigatorBase:
 
     def rollout(self, cell: Cell, heading: int, goal_index: int = 0, goals: tuple[Cell, ...] | None = None,
                 geodesic: tuple[NDArray[np.float64] | None, ...] | None = None,
-                count: int | None = None) -> Rollout:
+                count: int | None = None, visits: NDArray[np.int16] | None = None) -> Rollout:
         """The policy rolled out on the grid with training's step rule (`step_cells`), from
         (cell, heading) towards goals[goal_index:]: `count` decisions (among movers, which step
         before each), or to the last goal (None). Without a count it stops where a (cell,
         heading, goal) comes back, as a deterministic policy on a static map then circles
         forever. `goals` and their `geodesic` fields default to the mission's. Reads only its
         arguments, the static map, the policy and the obstacle feed, so it may run off the loop
-        thread (the tracker's worker)."""
+        thread (the tracker's worker). A policy with the "visits" memory goes on from `visits`
+        (the counts for goals[goal_index] so far; None: fresh) on a copy; the loop test then
+        compares the capped counts too, which with the cell and heading decide what follows."""
         if goals is None:
             goals, geodesic = tuple(self.goals), tuple(self._geodesic)
         assert geodesic is not None
         action_set = self.policy.spec.action_set
-        seen: set[tuple[Cell, int, int]] = set()
+        counts = (visits.copy() if visits is not None else self.new_visits()) if self._memory else None
+        seen: set[tuple[Cell, int, int, bytes]] = set()
         steps: list[PlanStep] = []
         limit = count if count is not None else 8 * self.grid.width * self.grid.height * len(goals) + 1
         while len(steps) < limit:
             if goal_index >= len(goals):
-                return Rollout(tuple(steps), PlanEnd("goal"), cell, heading, goal_index)
-            state = (cell, heading, goal_index)
+                return Rollout(tuple(steps), PlanEnd("goal"), cell, heading, goal_index, counts)
+            memory = b"" if counts is None else np.minimum(counts, VISIT_CAP).tobytes()
+            state = (cell, heading, goal_index, memory)
             if count is None and state in seen:
                 why = (f"the policy returns to {cell} facing {heading * 45}° without reaching "
                        f"{goals[goal_index]}: on this static map it would circle forever")
-                return Rollout(tuple(steps), PlanEnd("blocked", why), cell, heading, goal_index)
+                return Rollout(tuple(steps), PlanEnd("blocked", why), cell, heading, goal_index, counts)
             seen.add(state)
+            if counts is not None and self.grid.in_bounds(cell):
+                counts[cell[1], cell[0]] += 1
             try:
-                obs, action = self._decide_one(cell, heading, goals[goal_index], geodesic[goal_index])
+                obs, action = self._decide_one(cell, heading, goals[goal_index], geodesic[goal_index], counts)
             except Exception as exc:
-                return Rollout(tuple(steps), PlanEnd("error", str(exc), exc), cell, heading, goal_index)
+                return Rollout(tuple(steps), PlanEnd("error", str(exc), exc), cell, heading, goal_index,
+                               counts)
             target_a, heading_a, blocked = step_cells(action_set, self._occupied, np.array([cell]),
                                                       np.array([heading]), np.array([action]))
             target = (int(target_a[0, 0]), int(target_a[0, 1]))
             name = action_set.names[action]
             if bool(blocked[0]):
                 why = f"{name}: action drives from {cell} into blocked cell {target}"
-                return Rollout(tuple(steps), PlanEnd("blocked", why), cell, heading, goal_index)
+                return Rollout(tuple(steps), PlanEnd("blocked", why), cell, heading, goal_index, counts)
             wait = target != cell and target in obs.movers
             new_heading = int(heading_a[0])
             step = PlanStep(cell, heading, goal_index, action, name, self.policy.last_q_values,
                             cell if wait else target, heading if wait else new_heading, wait)
             steps.append(step)
             cell, heading = step.target, step.new_heading
-            goal_index = self.skip_reached(cell, goal_index, goals)
+            reached = self.skip_reached(cell, goal_index, goals)
+            if counts is not None and reached != goal_index:  # a new goal: a new episode's memory
+                counts[:] = 0
+            goal_index = reached
         return Rollout(tuple(steps), PlanEnd("goal" if goal_index >= len(goals) else "more"), cell, heading,
-                       goal_index)
+                       goal_index, counts)
 
-    def _decide_one(self, cell: Cell, heading: int, goal: Cell,
-                    geodesic: NDArray[np.float64] | None) -> tuple[Observation, int]:
+    def _decide_one(self, cell: Cell, heading: int, goal: Cell, geodesic: NDArray[np.float64] | None,
+                    visits: NDArray[np.int16] | None = None) -> tuple[Observation, int]:
         """One observation and policy call (the movers step first, as in training)."""
         if not self.static:
             self.obstacles.step(cell)
         t0 = perf_counter()
-        obs = self.observe_at(cell, heading, goal, geodesic, self.obstacles.cells())
+        obs = self.observe_at(cell, heading, goal, geodesic, self.obstacles.cells(), visits)
         t1 = perf_counter()
         action = self.policy.act(obs)
         self.observe_s.append(t1 - t0)
@@ -375,6 +410,7 @@ class Navigator(NavigatorBase):
 
     def _decide(self, cell: Cell, heading: int, pose: Pose2D, t_s: float) -> Decision:
         self.obstacles.step(cell)
+        self._count_visit(cell)
         t0 = perf_counter()
         obs = self.observe(cell, heading)
         t1 = perf_counter()

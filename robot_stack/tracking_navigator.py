@@ -38,6 +38,9 @@ import math
 import threading
 from collections.abc import Callable, Sequence
 
+import numpy as np
+from numpy.typing import NDArray
+
 from robot_stack.kinematics import Pose2D
 from robot_stack.navigation.actions import MotionKind
 from robot_stack.navigation.grid import Cell, GridMap
@@ -133,7 +136,8 @@ class TrackingNavigator(NavigatorBase):
         self.hold_s = hold_s
         self.plan: list[PlanStep] = []      # every decision planned so far (tags index it)
         self._end: PlanEnd | None = None    # how the plan ends, once it is known
-        self._state: tuple[Cell, int, int] | None = None  # (cell, heading, goal index) after the plan
+        # (cell, heading, goal index, visit memory) after the plan
+        self._state: tuple[Cell, int, int, NDArray[np.int16] | None] | None = None
         self._worker = _Worker(threaded)
         self._job_seq = 0
         self._waiting: int | None = None    # the job whose result the plan waits for
@@ -154,7 +158,7 @@ class TrackingNavigator(NavigatorBase):
         self._worker.start()
         cell, heading = self.cell_of(pose), heading_index(pose.yaw_rad)
         goal_index = self.skip_reached(cell, 0, self.goals)
-        self._state = (cell, heading, goal_index)
+        self._state = (cell, heading, goal_index, None)
         if goal_index >= len(self.goals):
             self._end = PlanEnd("goal")
             self.tracker.mark(-1)
@@ -180,7 +184,7 @@ class TrackingNavigator(NavigatorBase):
                 tracker.drive_to(*grid.cell_center(step.target))
             else:
                 tracker.turn_by(primitive.turn_steps * math.pi / 4.0)
-        self._state = (rollout.cell, rollout.heading, rollout.goal_index)
+        self._state = (rollout.cell, rollout.heading, rollout.goal_index, rollout.visits)
         if rollout.end.kind != "more":
             self._end = rollout.end
             tracker.mark(-1)  # the end of the plan
@@ -188,12 +192,12 @@ class TrackingNavigator(NavigatorBase):
     def _request(self, count: int | None) -> None:
         """Ask the worker for the next decisions from the end of the plan."""
         assert self._state is not None
-        cell, heading, goal_index = self._state
+        cell, heading, goal_index, visits = self._state
         goals, geodesic = tuple(self.goals), tuple(self._geodesic)
         self._job_seq += 1
         self._waiting = self._job_seq
         self._worker.submit(self._job_seq,
-                            lambda: self.rollout(cell, heading, goal_index, goals, geodesic, count))
+                            lambda: self.rollout(cell, heading, goal_index, goals, geodesic, count, visits))
 
     # --- the loop's side ---------------------------------------------------------------------
     @property
@@ -264,7 +268,7 @@ class TrackingNavigator(NavigatorBase):
         if tag < 0 or tag >= len(self.plan):
             # the plan ends there: its end state
             assert self._state is not None
-            cell, heading, _ = self._state
+            cell, heading, _, _ = self._state
         else:
             step = self.plan[tag]
             cell, heading = step.cell, step.heading
@@ -273,7 +277,7 @@ class TrackingNavigator(NavigatorBase):
         self._settled = False
         self._ended_at = None
         self.goal_index = self.skip_reached(cell, 0, self.goals)
-        self._state = (cell, heading, self.goal_index)
+        self._state = (cell, heading, self.goal_index, None)  # new goals: a fresh memory
         if self.goal_index >= len(self.goals):
             self._end = PlanEnd("goal")
             self.tracker.mark(-1)

@@ -67,7 +67,8 @@ class OnnxPolicy:
         for i in range(min(samples, env.n)):
             t0 = time.perf_counter()
             o = encode(env.spec, env.occupied[i], env.xy[i:i + 1], env.goal[i:i + 1],
-                       env.heading[i:i + 1], env.movers[i:i + 1], env.geo[i])
+                       env.heading[i:i + 1], env.movers[i:i + 1], env.geo[i],
+                       None if env.visits is None else env.visits[i])
             int(np.argmax(self.q_values(o)))
             times.append(time.perf_counter() - t0)
         return float(np.median(times) * 1e6)

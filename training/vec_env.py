@@ -148,6 +148,9 @@ class VecGridEnv:
         self.goal = np.zeros((n_envs, 2), dtype=np.int64)
         self.heading = np.zeros(n_envs, dtype=np.int64)
         self.steps = np.zeros(n_envs, dtype=np.int64)
+        # decisions made per cell this episode (the "visits" feature's memory; None without it)
+        self.visits: NDArray[np.int16] | None = (np.zeros(shape, dtype=np.int16)
+                                                 if "visits" in self.spec.features else None)
         # The movers read `self.occupied` by reference, so maps swapped in at a reset are theirs too.
         self._movers = MovingObstaclesBatch(self.occupied, np.zeros((n_envs, config.moving, 2), np.int64),
                                             keep_clear=np.zeros((n_envs, 1, 2), np.int64))
@@ -199,6 +202,9 @@ class VecGridEnv:
         self.heading[idx] = self.rng.integers(0, 8, size=idx.size) if c.connectivity == 8 \
             else 2 * self.rng.integers(0, 4, size=idx.size)
         self.steps[idx] = 0
+        if self.visits is not None:
+            self.visits[idx] = 0
+            self.visits[idx, self.xy[idx, 1], self.xy[idx, 0]] = 1
         self.done[idx] = False
         self.episode_count[idx] += 1
         if c.moving:
@@ -244,7 +250,8 @@ class VecGridEnv:
 
     # -- stepping -------------------------------------------------------------------------
     def observe(self) -> NDArray[np.float32]:
-        return encode(self.spec, self.occupied, self.xy, self.goal, self.heading, self.movers, self.geo)
+        return encode(self.spec, self.occupied, self.xy, self.goal, self.heading, self.movers, self.geo,
+                      self.visits)
 
     def potential(self) -> NDArray[np.float64]:
         """Φ(s) = −(cells to goal) / map scale for the current states (0 at the goal): geodesic
@@ -273,6 +280,9 @@ class VecGridEnv:
         self.xy = np.where(blocked[:, None], self.xy, target)
         self.heading = heading
         self.steps += 1
+        if self.visits is not None:  # the next decision is made here (one cell per row)
+            live = np.nonzero(~frozen)[0]
+            self.visits[live, self.xy[live, 1], self.xy[live, 0]] += 1
         reached = np.all(self.xy == self.goal, axis=1)
         collided = blocked
         phi = self.potential()
@@ -293,6 +303,7 @@ class VecGridEnv:
             self._reset(ended)
             obs = next_obs.copy()
             obs[ended] = encode(self.spec, self.occupied[ended], self.xy[ended], self.goal[ended],
-                                self.heading[ended], self.movers[ended], self.geo[ended])
+                                self.heading[ended], self.movers[ended], self.geo[ended],
+                                None if self.visits is None else self.visits[ended])
         return StepResult(next_obs, obs, r, terminated, truncated, reached, collided,
                           np.where(reached, 0.0, phi), xy_after)

@@ -23,6 +23,11 @@ is named in `ObservationSpec.features`:
   the map (0, 1/9, ..., 1); row-major with block row 0 at the bottom, as "occupancy". Stateless
   and from the static map only, so the runtime computes it as training does; it lets a policy
   see a dead end beyond the 7 × 7 window without any geodesic information.
+- "visits": memory of this episode, a `window` × `window` patch (laid out as "occupancy") of how
+  many decisions the robot has made in each cell since the episode began (the current decision
+  included), min(count, VISIT_CAP) / VISIT_CAP; 0 outside the map. The runtime keeps the same
+  counts per goal (`robot_stack.navigator`), so a policy that learns to leave cells it has
+  circled through sees the same numbers on the robot. No geodesic information.
 """
 
 from __future__ import annotations
@@ -39,7 +44,8 @@ from robot_stack.errors import UserInputError
 from robot_stack.navigation.actions import HEADING_DELTAS
 
 # The layout order; a new feature goes last, so every existing policy's layout stays as it was.
-FEATURES = ("occupancy", "moving", "goal", "heading", "geodesic", "position", "coarse")
+FEATURES = ("occupancy", "moving", "goal", "heading", "geodesic", "position", "coarse", "visits")
+VISIT_CAP = 4  # visits counted per cell: a fourth decision in a cell reads as often as a tenth
 COARSE_BLOCK = 3  # cells per block side
 COARSE_GRID = 5  # blocks per side of the coarse view
 _COARSE_SPAN = COARSE_BLOCK * COARSE_GRID  # 15 cells
@@ -67,7 +73,7 @@ class ObservationSpec:
     @property
     def size(self) -> int:
         """Length of one observation row."""
-        return sum(self.window**2 if f in ("occupancy", "moving") else _FEATURE_SIZES[f]
+        return sum(self.window**2 if f in ("occupancy", "moving", "visits") else _FEATURE_SIZES[f]
                    for f in self.features)
 
     def to_json(self) -> dict[str, Any]:
@@ -100,7 +106,8 @@ def _gather(grid: NDArray[Any], xs: NDArray[np.int64], ys: NDArray[np.int64],
 def encode(spec: ObservationSpec, occupied: NDArray[np.bool_], xy: NDArray[np.integer[Any]],
            goal: NDArray[np.integer[Any]], heading: NDArray[np.integer[Any]],
            movers: NDArray[np.integer[Any]] | None = None,
-           geodesic: NDArray[np.floating[Any]] | None = None) -> NDArray[np.float32]:
+           geodesic: NDArray[np.floating[Any]] | None = None,
+           visits: NDArray[np.integer[Any]] | None = None) -> NDArray[np.float32]:
     """Encode N situations at once; returns an (N, spec.size) float32 array.
 
     occupied: (H, W) shared static map or (N, H, W) one per row, indexed [y, x].
@@ -108,20 +115,23 @@ def encode(spec: ObservationSpec, occupied: NDArray[np.bool_], xy: NDArray[np.in
     movers: (N, K, 2) moving-obstacle cells (required if "moving" is a feature; K may be 0).
     geodesic: (H, W) or (N, H, W) cells-to-goal on the static map, inf where unreachable
     (required if "geodesic" is a feature; see `robot_stack.navigation.planners`).
+    visits: (H, W) or (N, H, W) decisions made per cell this episode (required if "visits" is a
+    feature).
     Raises ValueError if a required input is missing. Pure; does not block.
     """
     xy = np.asarray(xy, dtype=np.int64).reshape(-1, 2)
     goal = np.asarray(goal, dtype=np.int64).reshape(-1, 2)
     heading = np.asarray(heading, dtype=np.int64).reshape(-1)
     n = xy.shape[0]
-    if n == 1 and occupied.ndim == 2 and (geodesic is None or geodesic.ndim == 2):
-        one = _encode_one(spec, occupied, xy[0], goal[0], int(heading[0]), movers, geodesic)
+    if n == 1 and occupied.ndim == 2 and (geodesic is None or geodesic.ndim == 2) and \
+            (visits is None or visits.ndim == 2):
+        one = _encode_one(spec, occupied, xy[0], goal[0], int(heading[0]), movers, geodesic, visits)
         if one is not None:
             return one
     h, w = occupied.shape[-2:]
     scale = float(max(h, w))
     parts: list[NDArray[np.float64]] = []
-    if "occupancy" in spec.features or "moving" in spec.features:
+    if "occupancy" in spec.features or "moving" in spec.features or "visits" in spec.features:
         ox, oy = _window_offsets(spec.window)
         xs, ys = xy[:, :1] + ox[None, :], xy[:, 1:] + oy[None, :]
     if "occupancy" in spec.features:
@@ -160,6 +170,10 @@ def encode(spec: ObservationSpec, occupied: NDArray[np.bool_], xy: NDArray[np.in
         cx_off, cy_off = _window_offsets(_COARSE_SPAN)
         big = _gather(occupied, xy[:, :1] + cx_off[None, :], xy[:, 1:] + cy_off[None, :], fill=1.0)
         parts.append(_coarse_blocks(big.reshape(n, _COARSE_SPAN, _COARSE_SPAN)))
+    if "visits" in spec.features:
+        if visits is None:
+            raise ValueError("the 'visits' feature needs the episode's visit counts")
+        parts.append(np.minimum(_gather(visits, xs, ys, fill=0.0), VISIT_CAP) / VISIT_CAP)
     return np.concatenate(parts, axis=1).astype(np.float32)
 
 
@@ -181,7 +195,8 @@ def _heading_row(heading: int) -> tuple[float, float]:
 
 def _encode_one(spec: ObservationSpec, occupied: NDArray[np.bool_], xy: NDArray[np.int64],
                 goal: NDArray[np.int64], heading: int, movers: NDArray[np.integer[Any]] | None,
-                geodesic: NDArray[np.floating[Any]] | None) -> NDArray[np.float32] | None:
+                geodesic: NDArray[np.floating[Any]] | None,
+                visits: NDArray[np.integer[Any]] | None = None) -> NDArray[np.float32] | None:
     """`encode` for one robot whose window lies inside the map (the robot's case: a decision
     costs one slice and a few scalar reads instead of ~40 small-array operations), or None to
     take the batched path. The same float64 arithmetic, so the same float32 row to the bit
@@ -231,5 +246,10 @@ def _encode_one(spec: ObservationSpec, occupied: NDArray[np.bool_], xy: NDArray[
             if x0 < x1 and y0 < y1:
                 big[y0 - (y - c):y1 - (y - c), x0 - (x - c):x1 - (x - c)] = occupied[y0:y1, x0:x1]
         tail += _coarse_blocks(big[None, :, :])[0].tolist()
+    if "visits" in spec.features:
+        if visits is None:
+            raise ValueError("the 'visits' feature needs the episode's visit counts")
+        seen = visits[y - r:y + r + 1, x - r:x + r + 1].astype(np.float64).ravel()
+        tail += (np.minimum(seen, VISIT_CAP) / VISIT_CAP).tolist()
     row = np.concatenate([*head, np.array(tail, dtype=np.float64)]) if head else np.array(tail)
     return row.astype(np.float32)[None, :]

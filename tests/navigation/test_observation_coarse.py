@@ -17,9 +17,9 @@ def _coarse(occ: np.ndarray, x: int, y: int, n: int = 1) -> np.ndarray:
     return rows
 
 
-def test_coarse_is_appended_last_so_existing_layouts_stay() -> None:
-    assert FEATURES[-1] == "coarse"
-    assert FEATURES[:-1] == ("occupancy", "moving", "goal", "heading", "geodesic", "position")
+def test_coarse_is_appended_after_the_older_features_so_existing_layouts_stay() -> None:
+    assert FEATURES[6] == "coarse"
+    assert FEATURES[:6] == ("occupancy", "moving", "goal", "heading", "geodesic", "position")
     spec = ObservationSpec(features=("coarse", "occupancy", "goal"))
     assert spec.features == ("occupancy", "goal", "coarse")
     assert spec.size == 49 + 2 + 25

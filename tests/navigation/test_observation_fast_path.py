@@ -31,10 +31,11 @@ def test_single_observation_fast_path_matches_the_batched_encoder(
     occ[goal[0, 1], goal[0, 0]] = False  # a goal is free (the distance field requires it)
     movers = rng.integers(-1, max(width, height) + 1, size=(1, n_movers, 2))
     geo = geodesic_distance(GridMap(occ), (int(goal[0, 0]), int(goal[0, 1])), connectivity=4)
+    visits = rng.integers(0, 7, size=(height, width)).astype(np.int16)
     spec = ObservationSpec(features=features, window=window)
-    one = encode(spec, occ, xy, goal, np.array([heading]), movers, geo)
+    one = encode(spec, occ, xy, goal, np.array([heading]), movers, geo, visits)
     batch = encode(spec, occ, np.repeat(xy, 2, axis=0), np.repeat(goal, 2, axis=0),
-                   np.array([heading, heading]), np.repeat(movers, 2, axis=0), geo)
+                   np.array([heading, heading]), np.repeat(movers, 2, axis=0), geo, visits)
     assert one.shape == (1, spec.size)
     assert one.dtype == batch.dtype == np.float32
     assert one.tobytes() == batch[:1].tobytes()

@@ -46,7 +46,8 @@ def add_env_arguments(parser: argparse.ArgumentParser, with_observation: bool = 
                             "smoothness, energy, time), e.g. --reward-weight smoothness=2")
         g.add_argument("--features", default=None,
                        help="observation features, comma separated (occupancy, moving, goal, heading, "
-                            "geodesic, position, coarse); 'moving' is added automatically when --moving > 0; "
+                            "geodesic, position, coarse, visits); 'moving' is added automatically when "
+                            "--moving > 0; "
                             "default: the profile's (paper position,goal,occupancy; ours "
                             "occupancy,goal,heading,geodesic)")
         g.add_argument("--window", type=int, default=None,

@@ -52,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="reward scheme (default: the profile's; paper table2, ours eq7)")
     parser.add_argument("--features", default=None,
                         help="observation features, comma separated (occupancy, moving, goal, heading, "
-                             "geodesic, position, coarse; 'moving' joins among movers); default: the "
+                             "geodesic, position, coarse, visits; 'moving' joins among movers); default: the "
                              "profile's")
     parser.add_argument("--window", type=int, default=None, help="occupancy window, cells, odd (default: "
                                                                  "the profile's; paper 3, ours 7)")
