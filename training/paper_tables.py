@@ -117,16 +117,33 @@ def table7(profile: str, scenarios: Sequence[dict[str, Any]]) -> list[dict[str, 
         for method in sc["per_seed"]:
             runs = sc["per_seed"][method]
             row = _row(profile, method, sc)
+            success = _summary(_per_seed(sc, method, "success_rate", 100.0))
+            paper = PAPER_TABLE7.get(method)
             row.update({
-                "success_pct": _summary(_per_seed(sc, method, "success_rate", 100.0)),
+                "success_pct": success,
+                # where ours fall short of the paper's figure, the row says so
+                "vs_paper": versus(success, (paper or {}).get("success_pct")),
                 "obstacle_avoidance_pct": _summary([100.0 * (1.0 - float(r["collision_rate"])) for r in runs
                                                     if r.get("collision_rate") is not None]),
                 "path_length_cells": _summary(_per_seed(sc, method, "path_cells")),
                 "decision_us": _summary(_per_seed(sc, method, "decision_us_p50")),
-                "paper": PAPER_TABLE7.get(method),
+                "paper": paper,
             })
             rows.append(row)
     return rows
+
+
+def versus(ours: dict[str, Any] | None, paper: float | None) -> str | None:
+    """Our figure (higher is better) against the paper's: "short of the paper" where our 95 %
+    interval lies below it, "beyond the paper" where above, else "within the interval"."""
+    if ours is None or paper is None:
+        return None
+    lo, hi = ours["ci95"]
+    if hi < paper:
+        return "short of the paper"
+    if lo > paper:
+        return "beyond the paper"
+    return "within the interval"
 
 
 def table4(profile: str, scenarios: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -194,8 +211,9 @@ def fmt(cell: dict[str, Any] | None, digits: int = 3) -> str:
 def markdown(name: str, rows: Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]],
              paper_columns: Sequence[tuple[str, str]]) -> list[str]:
     """A table's markdown lines: ours, then the paper's columns, then its note."""
+    verdict = any(r.get("vs_paper") for r in rows)
     head = ["profile", "method", "env", "movers", *(t for _, t in columns),
-            *(f"paper: {t}" for _, t in paper_columns)]
+            *(f"paper: {t}" for _, t in paper_columns), *(["vs paper"] if verdict else [])]
     md = [f"### Table {name.removeprefix('table')}", "", "| " + " | ".join(head) + " |",
           "|---" * len(head) + "|"]
     for r in rows:
@@ -203,6 +221,8 @@ def markdown(name: str, rows: Sequence[dict[str, Any]], columns: Sequence[tuple[
         cells = [r["profile"], r["method"], r["env"], str(r["moving"])]
         cells += [str(r[k]) if isinstance(r.get(k), str | int) else fmt(r.get(k)) for k, _ in columns]
         cells += ["–" if paper.get(k) is None else f"{paper[k]:g}" for k, _ in paper_columns]
+        if verdict:
+            cells.append(r.get("vs_paper") or "–")
         md.append("| " + " | ".join(cells) + " |")
     return [*md, "", NOTES[name], ""]
 

@@ -71,6 +71,22 @@ def test_table6_and_7_rows_carry_ours_with_intervals_and_the_papers_values() -> 
     assert rows7["idqn"]["obstacle_avoidance_pct"]["iqm"] == pytest.approx(95.0)
     lo, hi = rows7["idqn"]["success_pct"]["ci95"]
     assert lo <= 91.0 <= hi
+    # 90-92 % against the paper's 94.7 %: the row says it falls short; A* (85.4 %) is beaten
+    assert rows7["idqn"]["vs_paper"] == "short of the paper"
+    assert rows7["astar"]["vs_paper"] == "beyond the paper"
+    assert rows7["dqn"]["vs_paper"] is None  # no paper figure
+    md = "\n".join(tables_markdown({"table7": list(rows7.values())}))
+    assert "| vs paper |" in md
+    assert "short of the paper |" in md
+
+
+def test_versus_reads_the_interval_not_the_point() -> None:
+    from training.paper_tables import versus
+
+    assert versus({"iqm": 93.0, "ci95": [90.0, 96.0]}, 94.7) == "within the interval"
+    assert versus({"iqm": 96.0, "ci95": [95.0, 97.0]}, 94.7) == "beyond the paper"
+    assert versus({"iqm": 94.0, "ci95": [93.0, 94.6]}, 94.7) == "short of the paper"
+    assert versus(None, 94.7) is None
 
 
 def test_table4_has_a_row_per_recorded_stage_and_no_paper_values() -> None:
