@@ -4,7 +4,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup setup-robot demo test lint typecheck slow bench clean
+.PHONY: setup setup-robot demo test lint typecheck slow bench results clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -35,6 +35,10 @@ test: lint
 
 slow: $(VENV)/.full
 	$(BIN)/pytest -q -m slow
+
+# docs/results/: the paper profile beside ours, 5 seeds (~1.5 h on 2 cores; resumes from runs/results)
+results: $(VENV)/.full
+	$(BIN)/python bench/results.py
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache
