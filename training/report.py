@@ -123,6 +123,33 @@ def where_astar_wins(methods: dict[str, dict[str, Any]], moving: int) -> list[st
     return lines
 
 
+def to_target_lines(scenario: dict[str, Any], budget: dict[str, Any]) -> list[str]:
+    """Per learner and seed, the time and steps to the target success, or "not reached" with what
+    the run spent; and the held-out success it reached (the last check, then the final
+    evaluation). Empty where no target was set."""
+    target = budget.get("target")
+    runs = [(m, seed, r) for m, rs in scenario["per_seed"].items() for seed, r in enumerate(rs)
+            if r.get("target")]
+    if not target or not runs:
+        return []
+    lines = ["", f"Time to the target (held-out success, Wilson 95 % lower bound ≥ {target['success']:g}), "
+             "per seed:", "", "| method | seed | reached | training to target (s) | env steps to target "
+             "| success at the last check | final success |", "|---|---|---|---|---|---|---|"]
+    for method, seed, r in runs:
+        t = r["target"]
+        if t["reached"]:
+            wall, steps = f"{t['wall_s_to_target']:.1f}", f"{t['env_steps_to_target']:,}"
+        else:
+            wall, steps = f"not reached ({r['train_wall_s']:.0f} s, {r['env_steps']:,} steps)", "–"
+        check = "–"
+        if t.get("success_rate") is not None and t.get("interval"):
+            lo, hi = t["interval"]
+            check = f"{t['success_rate']:.3f} [{lo:.3f}, {hi:.3f}]"
+        lines.append(f"| {PLANNER_NAMES.get(method, method)} | {seed} | {'yes' if t['reached'] else 'no'} "
+                     f"| {wall} | {steps} | {check} | {r['success_rate']:.3f} |")
+    return lines
+
+
 def write_report(out: Path, scenarios: list[dict[str, Any]], config: dict[str, Any],
                  tables: dict[str, list[dict[str, Any]]] | None = None) -> None:
     """report.json (everything) and report.md (tables per scenario, interpretations, figure links;
@@ -142,6 +169,7 @@ def write_report(out: Path, scenarios: list[dict[str, Any]], config: dict[str, A
             md.append(f"| {PLANNER_NAMES.get(name, name)} | " + " | ".join(_fmt(agg, c) for c in cols) + " |")
         md += ["", "Where the planners win, and why:", ""]
         md += [f"- {line}" for line in where_astar_wins(sc["methods"], sc["moving"])]
+        md += to_target_lines(sc, config["budget"])
         md += ["", *(f"![{k}]({v})" for k, v in sc.get("figures", {}).items()), ""]
     overall = config.get("overall")
     if overall:

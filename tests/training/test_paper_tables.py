@@ -189,3 +189,23 @@ def test_training_records_table4s_first_stage_from_its_own_episodes() -> None:
     assert stage["reward_mean"] == pytest.approx(float(np.mean(result.episode_rewards[:400])), rel=1e-6)
     assert 1.0 <= stage["steps_mean"] <= 30.0
     assert np.isfinite(stage["initial_q_mean"])
+
+
+def test_the_report_lists_time_to_target_per_seed_or_what_a_run_spent_without_it() -> None:
+    from training.report import to_target_lines
+
+    reached = {"reached": True, "wall_s_to_target": 12.34, "env_steps_to_target": 120_000,
+               "success_rate": 0.955, "interval": [0.917, 0.976]}
+    missed = {"reached": False, "wall_s_to_target": None, "env_steps_to_target": None,
+              "success_rate": 0.62, "interval": [0.55, 0.68]}
+    scenario = {"per_seed": {
+        "astar": [run(0)],  # a planner: no target, no row
+        "idqn": [run(0, target=reached), run(1, target=missed, train_wall_s=60.2, env_steps=812_345)]}}
+    lines = to_target_lines(scenario, {"target": {"success": 0.9}})
+    text = "\n".join(lines)
+    assert "lower bound ≥ 0.9" in text
+    rows = [line for line in lines if line.startswith("| idqn")]
+    assert rows == [
+        "| idqn | 0 | yes | 12.3 | 120,000 | 0.955 [0.917, 0.976] | 0.900 |",
+        "| idqn | 1 | no | not reached (60 s, 812,345 steps) | – | 0.620 [0.550, 0.680] | 0.910 |"]
+    assert to_target_lines(scenario, {"target": None}) == []
