@@ -13,8 +13,8 @@ JSON-able and, like the artifacts, depends only on `config` (seeded; no wall tim
 the artifact directory's own path in it), so a report does not depend on which executor ran it.
 Worker processes run torch on one thread (what keeps a seeded training run deterministic).
 
-Ray is the optional `sweep` extra and is imported only on the Ray path; docs/sweeps.md has the
-two-machine setup and what Ray exposes on the network.
+Ray is the optional `sweep` extra, imported only on the Ray path (`training/sweep_ray.py`);
+docs/sweeps.md has the two-machine setup and what Ray exposes on the network.
 """
 
 from __future__ import annotations
@@ -23,15 +23,12 @@ import argparse
 import contextlib
 import hashlib
 import importlib
-import io
 import json
 import multiprocessing
 import os
 import shutil
 import socket
 import sys
-import tarfile
-import tempfile
 import time
 import traceback
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -41,7 +38,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from robot_stack.errors import RobotStackError, Unreachable, UserInputError, missing_extra
+from robot_stack.errors import RobotStackError, Unreachable, UserInputError
 
 KEY_HEX = 16  # 64 bits of sha256: no collision among any number of runs a person could sweep
 THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
@@ -205,7 +202,7 @@ class ResultStore:
 # -- the worker side: the same for every executor -------------------------------------------------
 
 @dataclass(frozen=True)
-class _Outcome:
+class Outcome:
     result_json: str | None  # the result's JSON text, so every executor hands back the same bytes
     error: str | None
     traceback: str | None
@@ -233,7 +230,7 @@ def limit_threads() -> None:
     torch.set_num_threads(1)
 
 
-def _execute(task_json: dict[str, Any], workdir: str) -> _Outcome:
+def execute_task(task_json: dict[str, Any], workdir: str) -> Outcome:
     """Run one task in `workdir`; an exception becomes the outcome's error (KeyboardInterrupt and
     other BaseExceptions propagate: an interrupted run is not a failed one)."""
     task = Task.from_json(task_json)
@@ -243,8 +240,8 @@ def _execute(task_json: dict[str, Any], workdir: str) -> _Outcome:
         text = canonical_json(result, allow_nan=True)
     except Exception as exc:
         line = " ".join(f"{type(exc).__name__}: {exc}".split())[:500]
-        return _Outcome(None, line, traceback.format_exc(), time.perf_counter() - t0, socket.gethostname())
-    return _Outcome(text, None, None, time.perf_counter() - t0, socket.gethostname())
+        return Outcome(None, line, traceback.format_exc(), time.perf_counter() - t0, socket.gethostname())
+    return Outcome(text, None, None, time.perf_counter() - t0, socket.gethostname())
 
 
 def _init_pool_worker() -> None:
@@ -254,18 +251,6 @@ def _init_pool_worker() -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     limit_threads()
-
-
-def _ray_run(task_json: dict[str, Any]) -> tuple[_Outcome, bytes]:
-    """The Ray task: run in a temporary directory, hand back the outcome and the artifacts as a tar."""
-    limit_threads()
-    with tempfile.TemporaryDirectory(prefix="sweep-") as tmp:
-        outcome = _execute(task_json, tmp)
-        buf = io.BytesIO()
-        with tarfile.open(fileobj=buf, mode="w") as tar:
-            for child in sorted(Path(tmp).iterdir()):
-                tar.add(child, arcname=child.name)
-        return outcome, buf.getvalue()
 
 
 # -- the driver ------------------------------------------------------------------------------------
@@ -295,7 +280,7 @@ def run_tasks(tasks: Sequence[Task], store: ResultStore | Path | str, *, workers
     failed: list[str] = []
     bar = _bar(len(unique), len(unique) - len(pending), progress)
 
-    def finished(task: Task, outcome: _Outcome, staged: Path) -> None:
+    def finished(task: Task, outcome: Outcome, staged: Path) -> None:
         ok = outcome.error is None
         result = json.loads(outcome.result_json) if outcome.result_json is not None else None
         store.commit(TaskRecord(task, result=result, error=outcome.error, traceback=outcome.traceback,
@@ -312,7 +297,9 @@ def run_tasks(tasks: Sequence[Task], store: ResultStore | Path | str, *, workers
         if not pending:
             return [store.result(t) for t in tasks]
         if ray is not None:
-            _run_ray(pending, store, ray, workers, runtime_env, finished)
+            from training.sweep_ray import run_ray
+
+            run_ray(pending, store, ray, workers, runtime_env, finished)
         elif (workers or os.cpu_count() or 1) == 1:
             _run_here(pending, store, finished)
         else:
@@ -327,14 +314,14 @@ def run_tasks(tasks: Sequence[Task], store: ResultStore | Path | str, *, workers
     return [store.result(t) for t in tasks]
 
 
-Finished = Callable[[Task, _Outcome, Path], None]
+Finished = Callable[[Task, Outcome, Path], None]
 
 
 def _run_here(pending: Sequence[Task], store: ResultStore, finished: Finished) -> None:
     with _one_thread_here():
         for task in pending:
             staged = store.staging(task)
-            finished(task, _execute(task.to_json(), str(staged)), staged)
+            finished(task, execute_task(task.to_json(), str(staged)), staged)
 
 
 @contextlib.contextmanager
@@ -361,11 +348,11 @@ def _run_pool(pending: Sequence[Task], store: ResultStore, workers: int, finishe
     # spawn, not fork: a forked child would inherit this process's threads (zenoh, torch pools)
     pool = ProcessPoolExecutor(max_workers=min(workers, len(pending)), initializer=_init_pool_worker,
                                mp_context=multiprocessing.get_context("spawn"))
-    futures: dict[Future[_Outcome], tuple[Task, Path]] = {}
+    futures: dict[Future[Outcome], tuple[Task, Path]] = {}
     try:
         for task in pending:
             staged = store.staging(task)
-            futures[pool.submit(_execute, task.to_json(), str(staged))] = (task, staged)
+            futures[pool.submit(execute_task, task.to_json(), str(staged))] = (task, staged)
         while futures:
             done, _ = wait(futures, return_when=FIRST_COMPLETED)
             for future in done:
@@ -373,7 +360,7 @@ def _run_pool(pending: Sequence[Task], store: ResultStore, workers: int, finishe
                 try:
                     outcome = future.result()
                 except Exception as exc:  # the worker process died (BrokenProcessPool)
-                    outcome = _Outcome(None, f"worker process died: {type(exc).__name__}: {exc}", None, 0.0,
+                    outcome = Outcome(None, f"worker process died: {type(exc).__name__}: {exc}", None, 0.0,
                                        socket.gethostname())
                 finished(task, outcome, staged)
     except BaseException:
@@ -384,79 +371,6 @@ def _run_pool(pending: Sequence[Task], store: ResultStore, workers: int, finishe
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
-
-
-def _run_ray(pending: Sequence[Task], store: ResultStore, address: str, workers: int | None,
-             runtime_env: Mapping[str, Any] | None, finished: Finished) -> None:
-    try:
-        import ray
-        from ray.exceptions import RayError
-    except ModuleNotFoundError as exc:
-        raise missing_extra(exc, "sweeps on Ray need", "ray", extra="sweep") from None
-    started = not ray.is_initialized()
-    if started:
-        env = dict(runtime_env or {})
-        if address == "local":
-            # Same machine, same files: workers import what this process imports (the local
-            # pool gets that from spawn). A cluster elsewhere needs the same checkout and venv.
-            env_vars = {"PYTHONPATH": _driver_path(), **env.get("env_vars", {})}
-            env["env_vars"] = env_vars
-            # No bind address to pass: Ray turns a node IP of 127.0.0.1 into the machine's
-            # routable one and its gRPC servers listen on every interface (docs/sweeps.md).
-            kwargs: dict[str, Any] = {"num_cpus": workers or os.cpu_count() or 1, "include_dashboard": False}
-        else:
-            _check_reachable(address)
-            kwargs = {}
-        try:
-            ray.init(address=address, runtime_env=env or None, log_to_driver=False, **kwargs)
-        except ConnectionError as exc:
-            raise Unreachable(f"sweep: the Ray cluster at {address} refused us ({exc}); with token "
-                              "authentication set RAY_AUTH_MODE=token and the head's token (docs/sweeps.md)"
-                              ) from None
-    remote = ray.remote(num_cpus=1, max_retries=0)(_ray_run)
-    refs: dict[Any, Task] = {}
-    try:
-        refs = {remote.remote(task.to_json()): task for task in pending}
-        while refs:
-            done, _ = ray.wait(list(refs), num_returns=1)
-            for ref in done:
-                task = refs.pop(ref)
-                staged = store.staging(task)
-                try:
-                    outcome, blob = ray.get(ref)
-                    with tarfile.open(fileobj=io.BytesIO(blob), mode="r") as tar:
-                        tar.extractall(staged, filter="data")
-                except RayError as exc:  # the worker died, or was lost with its node
-                    line = " ".join(f"{type(exc).__name__}: {exc}".split())[:500]
-                    outcome = _Outcome(None, f"ray: {line}", None, 0.0, "")
-                finished(task, outcome, staged)
-    except BaseException:
-        for ref in refs:
-            ray.cancel(ref, force=True)
-        raise
-    finally:
-        if started:
-            ray.shutdown()
-
-
-def _check_reachable(address: str, timeout_s: float = 5.0) -> None:
-    """Raise Unreachable unless something accepts TCP at "host:port": ray.init itself retries a
-    dead address for minutes. Other forms ("auto", "ray://...") are left to Ray."""
-    host, sep, port = address.rpartition(":")
-    if not sep or not port.isdigit() or "/" in host:
-        return
-    try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
-    except OSError as exc:
-        raise Unreachable(f"sweep: no Ray cluster answers at {address} ({exc})") from None
-
-
-def _driver_path() -> str:
-    """This process's sys.path entries outside the interpreter's own (the repo, a test folder)."""
-    own = {os.path.realpath(p) for p in (sys.prefix, sys.base_prefix)}
-    keep = [p for p in sys.path if p and os.path.isdir(p)
-            and not any(os.path.realpath(p).startswith(o + os.sep) for o in own)]
-    return os.pathsep.join(dict.fromkeys(os.path.abspath(p) for p in keep))
 
 
 def _bar(total: int, initial: int, enabled: bool) -> Any:
