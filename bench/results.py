@@ -91,6 +91,10 @@ def summary_md(reports: dict[str, dict[str, Any]], costs: dict[str, dict[str, fl
     md += [f"- **paper** profile: {cap}; the paper's observation (cell, goal, 3 × 3 obstacles), grid4, "
            "Table 2 reward, FC 348-348, one environment.",
            "- **ours**: geodesic hints, Eq. 7, 64 environments, 60 s a run.", "",
+           f"A learner stops as soon as its check shows {TARGET} (an observed ~0.94 on 200 episodes), so "
+           "the success below is where each run stopped, not what the setup can reach: trained for its "
+           "whole budget, `ours` reaches 0.98–1.00 ([docs/training.md](../training.md), \"Measured\"). "
+           "Table 6 is the figure the target is for: how long each setup takes to get there.", "",
            "## Success on held-out episodes (Table 7)", "",
            "| map | movers | method | paper profile (%) | ours (%) | paper's figure (%) "
            "| paper profile vs paper |",
