@@ -240,9 +240,10 @@ def save_episodes(ep: Episodes, path: Path) -> None:
 def load_episodes(path: Path) -> Episodes:
     """The `Episodes` that `save_episodes` wrote to `path`."""
     with np.load(path, allow_pickle=False) as z:
-        ends = np.cumsum(z["path_lengths"])
+        lengths = z["path_lengths"]
+        ends = np.cumsum(lengths)
         cells = [tuple(int(v) for v in c) for c in z["path_cells"]]
-        paths = [[(c[0], c[1]) for c in cells[e - n:e]] for n, e in zip(z["path_lengths"], ends, strict=True)]
+        paths = [[(c[0], c[1]) for c in cells[e - n:e]] for n, e in zip(lengths, ends, strict=True)]
 
         def cell(c: NDArray[np.int64]) -> tuple[int, int] | None:
             return None if c[0] < 0 else (int(c[0]), int(c[1]))
@@ -250,10 +251,12 @@ def load_episodes(path: Path) -> Episodes:
         placed = zip(z["occupied"], z["cell_size_m"], z["starts"], z["goals"], strict=True)
         grids = [GridMap(occ, cell_size_m=float(size), start=cell(s), goal=cell(g))
                  for occ, size, s, g in placed]
-        trails, offset = [], 0
+        # z["name"] decompresses the whole array at each access: read it once, not per episode
+        # (per episode it was quadratic: gigabytes and tens of seconds for a compare's report)
+        flat, trails, offset = z["trails"], [], 0
         for shape in z["trail_shapes"]:
             n = int(np.prod(shape))
-            trails.append(z["trails"][offset:offset + n].reshape(tuple(int(v) for v in shape)))
+            trails.append(flat[offset:offset + n].reshape(tuple(int(v) for v in shape)))
             offset += n
         return Episodes(success=z["success"], collided=z["collided"], paths=paths,
                         shortest_cells=z["shortest_cells"], taken_cells=z["taken_cells"],

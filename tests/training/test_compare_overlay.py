@@ -109,3 +109,28 @@ def test_the_overlay_draws_every_method_from_the_episode_start(
         if runs[method].success[i]:
             assert cells[-1] == grid.goal, method
     assert np.array_equal(drawn["mover_trails"][0], ref.mover_trails[i][0])
+
+
+def test_saved_episodes_come_back_whole_and_each_array_is_read_once(tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """The movers' trails of every episode come back as they were; the file's arrays are each
+    decompressed once (read per episode, a compare's report over 160 runs took 12 GB)."""
+    from training.evaluate import load_episodes, save_episodes
+
+    planner = PlannerPolicy("astar", MOVING.connectivity)
+    ep, _ = run_episodes(MOVING, planner, 30, seed=5, on_start=planner.on_start)
+    save_episodes(ep, tmp_path / "episodes.npz")
+    reads: dict[str, int] = {}
+    real = np.lib.npyio.NpzFile.__getitem__
+
+    def counting(self: Any, key: str) -> Any:
+        reads[key] = reads.get(key, 0) + 1
+        return real(self, key)
+
+    monkeypatch.setattr(np.lib.npyio.NpzFile, "__getitem__", counting)
+    back = load_episodes(tmp_path / "episodes.npz")
+    assert max(reads.values()) == 1, reads
+    assert len(back.mover_trails) == 30
+    for a, b in zip(ep.mover_trails, back.mover_trails, strict=True):
+        assert np.array_equal(a, b)
+    assert back.paths == ep.paths
