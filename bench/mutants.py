@@ -402,6 +402,11 @@ MUTANTS: tuple[Mutant, ...] = (
     m("visits_not_reset_in_training", "training/vec_env.py",
       "            self.visits[idx] = 0\n", "", ("tests/navigation/test_observation_visits.py",),
       "training's environment carries the counts over into the next episode"),
+    m("episodes_trails_read_per_episode", "training/evaluate.py",
+      "            trails.append(flat[offset:offset + n]",
+      '            trails.append(z["trails"][offset:offset + n]',
+      ("tests/training/test_compare_overlay.py",),
+      "load_episodes decompresses the whole trails array once per episode (quadratic)"),
     # --- the loop's CPU: pinned, and kept out of deep idle states (issue 12) --------------------
     m("loop_not_pinned", APP,
       "            with (frozen_heap(), pinned_cpu(lc.cpu), realtime_loop(loop.clock),",
