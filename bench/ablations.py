@@ -55,7 +55,8 @@ def run_row(name: str, out: Path) -> dict[str, Any]:
     scenario = report["scenarios"][0]
     runs = scenario["per_seed"]["idqn"]
     method = scenario["methods"]["idqn"]
-    reached = [x["target"]["wall_s_to_target"] for x in runs if (x.get("target") or {}).get("reached")]
+    hit = [x["target"] for x in runs if (x.get("target") or {}).get("reached")]
+    reached = [t["wall_s_to_target"] for t in hit]
     rate = [x["env_steps"] / x["train_wall_s"] for x in runs if x.get("train_wall_s")]
     def metric(key: str) -> dict[str, Any]:
         return {"iqm": method["iqm"][key], "ci95": method["ci95"][key]}
@@ -63,6 +64,8 @@ def run_row(name: str, out: Path) -> dict[str, Any]:
     return {"row": name, "change": ROWS[name][0], "success": metric("success_rate"),
             "spl": metric("spl"), "reached": f"{len(reached)}/{len(runs)}",
             "to_target_s": float(np.median(reached)) if reached else None,
+            # steps do not depend on what else loads the machine; seconds do
+            "to_target_steps": float(np.median([t["env_steps_to_target"] for t in hit])) if hit else None,
             "steps_per_s": float(np.median(rate)) if rate else None}
 
 
@@ -87,13 +90,14 @@ def main() -> int:
     with ThreadPoolExecutor(args.parallel) as pool:
         rows = list(pool.map(lambda n: run_row(n, args.out), names))
     print("| row | change towards the paper | held-out success | SPL | reached 0.9 | to target (s, median) "
-          "| env steps/s |")
-    print("|---|---|---|---|---|---|---|")
+          "| to target (env steps, median) | env steps/s |")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         tt = "–" if r["to_target_s"] is None else f"{r['to_target_s']:.1f}"
         rate = "–" if r["steps_per_s"] is None else f"{r['steps_per_s']:,.0f}"
+        steps = "–" if r["to_target_steps"] is None else f"{r['to_target_steps']:,.0f}"
         print(f"| {r['row']} | {r['change']} | {_cell(r['success'])} | {_cell(r['spl'])} | {r['reached']} "
-              f"| {tt} | {rate} |")
+              f"| {tt} | {steps} | {rate} |")
     (args.out / "ablations.json").write_text(json.dumps(rows, indent=1) + "\n")
     return 0
 
