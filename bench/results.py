@@ -79,7 +79,9 @@ def summary_md(reports: dict[str, dict[str, Any]], costs: dict[str, dict[str, fl
     md = ["# Results: the paper's setup beside ours", "",
           f"Regenerate: `{meta['command']}` (resumes from its work folder; the reports below each start "
           "with their own `robot-stack compare` command).", "",
-          f"Run {meta['date']} at commit `{meta['commit']}` on {meta['machine']}.", "",
+          f"Report written {meta['date']} at commit `{meta['commit']}` on {meta['machine']}, from the runs "
+          "stored under the work folder (a run keeps the result of the code that trained it; its key is "
+          "its configuration).", "",
           "Both profiles, both maps, static and among 10 movers, every method, 5 training seeds; each "
           f"learner trained until greedy success on held-out episodes had a Wilson 95 % lower bound of "
           f"{TARGET} (checked every 20,000 steps on 200 episodes) or its budget ran out, then evaluated from "
