@@ -21,7 +21,8 @@ visit-count loop breaker (a diagnostic of memory outside the network; the runtim
 
 4. `maps-nogeo`: unseen random 20×20/50 maps, success ≥ 99 % and SPL ≥ 0.97.
    `maps-nogeo-coarse`: the same with the "coarse" 15 × 15 view added (it did not help there).
-   `maps-nogeo-visits`: the same with the episode's visit counts in the window ("visits").
+   `maps-nogeo-visits`: the same with the episode's visit counts in the window ("visits");
+   `maps-nogeo-visits-coarse`: visits and the coarse view together.
 5. `moving-nogeo`: paper-env2 with 10 movers, success above the paper's IDQN (94.7 %); with the
    "coarse" view, which helped among movers.
 
@@ -69,16 +70,20 @@ SCENARIOS["maps-nogeo-coarse"] = EnvConfig(
 SCENARIOS["maps-nogeo-visits"] = EnvConfig(
     map="random:20x20:50", mode="maps", reward="eq7", distance="euclidean",
     observation=ObservationSpec(features=("occupancy", "goal", "heading", "visits")))
+SCENARIOS["maps-nogeo-visits-coarse"] = EnvConfig(
+    map="random:20x20:50", mode="maps", reward="eq7", distance="euclidean",
+    observation=ObservationSpec(features=("occupancy", "goal", "heading", "coarse", "visits")))
 SCENARIOS["moving-nogeo"] = EnvConfig(map="paper-env2", moving=10, action_set="grid5",
                                       observation=NOGEO_MOVING, reward="eq7", distance="euclidean")
 STOP_AT = {"env1": 0.995, "maps": 0.98, "moving": 0.97, "env1-local": 0.99, "maps-nogeo": 0.995,
-           "maps-nogeo-coarse": 0.995, "maps-nogeo-visits": 0.995, "moving-nogeo": 0.98}
+           "maps-nogeo-coarse": 0.995, "maps-nogeo-visits": 0.995,
+           "maps-nogeo-visits-coarse": 0.995, "moving-nogeo": 0.98}
 # (success, SPL) that the held-out figures must reach; None: not checked
 TARGETS: dict[str, tuple[float, float | None]] = {
     "maps-nogeo": (0.99, 0.97), "maps-nogeo-coarse": (0.99, 0.97), "maps-nogeo-visits": (0.99, 0.97),
-    "moving-nogeo": (0.947, None)}
+    "maps-nogeo-visits-coarse": (0.99, 0.97), "moving-nogeo": (0.947, None)}
 BUDGET_S = {"maps-nogeo": 120.0, "maps-nogeo-coarse": 120.0, "maps-nogeo-visits": 120.0,
-            "moving-nogeo": 120.0}  # others 300 s
+            "maps-nogeo-visits-coarse": 120.0, "moving-nogeo": 120.0}  # others 300 s
 
 
 def _train_split_success(agent: Any, env_cfg: EnvConfig, episodes: int = 200) -> float:
