@@ -28,6 +28,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from training.paper_tables import fmt as _fmt  # the reports' own cell format
+
 ROOT = Path(__file__).resolve().parent.parent
 ENVS, MOVING, TARGET = "paper-env1,paper-env2", "0,10", 0.9
 
@@ -38,17 +40,6 @@ def compare_argv(profile: str, out: Path, seeds: int, workers: int, paper_cap_s:
     if profile == "paper" and paper_cap_s > 0:
         argv += ["--max-wall-s", str(paper_cap_s)]
     return argv
-
-
-def _fmt(cell: dict[str, Any] | None, digits: int = 3) -> str:
-    if not cell:
-        return "–"
-    v, (lo, hi) = cell["iqm"], cell["ci95"]
-
-    def one(x: float) -> str:
-        return f"{x:,.0f}" if abs(x) >= 1000 else f"{x:.{digits}g}"
-
-    return one(v) if lo == hi else f"{one(v)} [{one(lo)}, {one(hi)}]"
 
 
 def _by(rows: list[dict[str, Any]]) -> dict[tuple[str, int, str], dict[str, Any]]:
