@@ -122,6 +122,10 @@ def _run(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
     (["--window", "4"], "observation.window: must be a positive odd number, got 4"),
     (["--n-envs", "0"], "--n-envs: must be positive, got 0"),
     (["--workers", "0"], "--workers: must be positive, got 0"),
+    (["--max-wall-s", "0"], "--max-wall-s: must be positive, got 0.0"),
+    # a NaN cap would never stop a run: every comparison with it is False
+    (["--max-wall-s", "nan"], "--max-wall-s: must be positive, got nan"),
+    (["--time-budget-s", "nan"], "--time-budget-s: must be positive, got nan"),
     # refused before any run, not 30 failed learner runs at the end
     (["--set", "hidden=oops"], "hidden: must be a list of layer widths >= 1, got 'oops'"),
     (["--set", "lr=abc"], "lr: must be a float, got 'abc'"),
@@ -187,3 +191,12 @@ def test_train_takes_a_distance_and_a_wall_cap_over_its_episode_budget(tmp_path:
     assert 0 < summary["episodes"] < 1_000_000  # the cap stopped it, not the episodes
     manifest = json.loads((out / "manifest.json").read_text())
     assert (manifest["algorithm"]["profile"], manifest["env"]["distance"]) == ("ours", "euclidean")
+
+
+@pytest.mark.parametrize("args", [["--max-wall-s", "nan"], ["--time-budget-s", "nan"],
+                                  ["--max-wall-s", "-1"]])
+def test_train_refuses_a_wall_limit_that_is_not_a_positive_number(tmp_path: Path, args: list[str]) -> None:
+    r = _run("train", "--env", "random:8x8:4", "--out", str(tmp_path / "t"), *args)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1
+    assert f"{args[0]}: must be positive" in r.stderr

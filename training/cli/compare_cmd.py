@@ -159,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
     for name in ("seeds", "eval_episodes", "time_budget_s", "steps", "episodes", "max_wall_s", "n_envs",
                  "workers"):
         v = getattr(args, name)
-        if v is not None and v <= 0:
+        if v is not None and not v > 0:  # NaN too
             raise UserInputError(f"--{name.replace('_', '-')}: must be positive, got {v}")
     envs = _csv(args.env)
     for spec in envs:

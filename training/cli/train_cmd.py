@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
         args.n_envs = profile.n_envs
     for name in ("episodes", "steps", "time_budget_s", "max_wall_s", "n_envs"):
         value = getattr(args, name)
-        if value is not None and value <= 0:
+        if value is not None and not value > 0:  # NaN too
             raise UserInputError(f"--{name.replace('_', '-')}: must be positive, got {value}")
     out = writable_dir(args.out)
     if args.episodes is None and args.steps is None and args.time_budget_s is None:
