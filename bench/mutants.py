@@ -407,6 +407,17 @@ MUTANTS: tuple[Mutant, ...] = (
       '            trails.append(z["trails"][offset:offset + n]',
       ("tests/training/test_compare_overlay.py",),
       "load_episodes decompresses the whole trails array once per episode (quadratic)"),
+    # --- training speed-ups that must not change what is trained (issue 13) ----------------------
+    m("components_any_free_cell_reachable", "training/vec_env.py",
+      "                reachable = lab[r, start[ok, 1], start[ok, 0]] == lab[r, goal[ok, 1], goal[ok, 0]]",
+      "                reachable = lab[r, start[ok, 1], start[ok, 0]] >= 0  # MUTANT",
+      ("tests/training/test_env.py",), "a reset on random maps without geodesics accepts unreachable goals"),
+    m("held_out_replay_shares_state", "training/target.py",
+      "        env = copy.deepcopy(self._env)", "        env = copy.copy(self._env)  # MUTANT",
+      ("tests/training/test_target.py",), "a check replays the episodes the previous check already stepped"),
+    m("sum_tree_stops_below_the_root", "training/replay.py",
+      "        while pos.size and pos[0] > 1:", "        while pos.size and pos[0] > 3:  # MUTANT",
+      ("tests/training/test_replay.py",), "PER's total priority is not refreshed after an update"),
     # --- the loop's CPU: pinned, and kept out of deep idle states (issue 12) --------------------
     m("loop_not_pinned", APP,
       "            with (frozen_heap(), pinned_cpu(lc.cpu), realtime_loop(loop.clock),",

@@ -137,7 +137,8 @@ class DQNAgent:
         self.target = copy.deepcopy(self.q)
         for p in self.target.parameters():
             p.requires_grad_(False)
-        self.optimizer = torch.optim.Adam(self.q.parameters(), lr=config.lr)
+        # foreach: one kernel per step for all tensors; the same arithmetic, bit for bit, as the default
+        self.optimizer = torch.optim.Adam(self.q.parameters(), lr=config.lr, foreach=True)
         self.reward_var = 0.0  # EMA of the normalised minibatch reward variance (Eq. 5)
         self.updates = 0
         self.episodes = 0  # finished episodes reported by the trainer (the "episodes" target sync)

@@ -77,3 +77,26 @@ def batched_geodesic(free: NDArray[np.bool_], goals: NDArray[np.int64],
         if np.array_equal(best, dist):
             return dist
         dist = best
+
+
+def connected_labels(free: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """Component labels of the free cells, (B, H, W) -> (B, H, W): two free cells share a label
+    exactly when one is reachable from the other (4-connected; the same components as the
+    8-connected moves above, which need both orthogonal cells free); -1 where blocked.
+
+    Each free cell starts with its own index and takes the least label among itself and its
+    free neighbours until nothing changes (≤ the longest path within a component, in rounds).
+    """
+    h, w = free.shape[-2:]
+    big = np.int64(h * w)
+    labels = np.where(free, np.arange(h * w, dtype=np.int64).reshape(1, h, w), big)
+    while True:
+        best = labels.copy()
+        np.minimum(best[:, :, 1:], labels[:, :, :-1], out=best[:, :, 1:])
+        np.minimum(best[:, :, :-1], labels[:, :, 1:], out=best[:, :, :-1])
+        np.minimum(best[:, 1:, :], labels[:, :-1, :], out=best[:, 1:, :])
+        np.minimum(best[:, :-1, :], labels[:, 1:, :], out=best[:, :-1, :])
+        best = np.where(free, best, big)
+        if np.array_equal(best, labels):
+            return np.where(free, labels, -1)
+        labels = best

@@ -50,12 +50,11 @@ class SumTree:
         idx = np.asarray(idx, dtype=np.int64)
         pos = self._leaf0 + idx
         self.nodes[pos] = np.asarray(priority, dtype=np.float64)
-        pos = np.unique(pos // 2)
-        while pos[0] >= 1:
+        # Every leaf is at the same depth, so the ancestors of one level are refreshed together;
+        # a parent listed twice gets the same sum twice (no need to deduplicate).
+        while pos.size and pos[0] > 1:
+            pos = pos // 2
             self.nodes[pos] = self.nodes[2 * pos] + self.nodes[2 * pos + 1]
-            if pos[0] == 1:
-                break
-            pos = np.unique(pos // 2)
 
     def find(self, u: NDArray[np.float64]) -> NDArray[np.int64]:
         """Leaf index for each query value u (descend left if u < left sum, else subtract)."""

@@ -20,6 +20,7 @@ export is measured on episodes the stopping rule did not select on.
 
 from __future__ import annotations
 
+import copy
 import math
 import numbers
 import time
@@ -128,6 +129,36 @@ class Check:
         return {**asdict(self), "wall_s": round(self.wall_s, 3), "check_s": round(self.check_s, 3)}
 
 
+class HeldOutEpisodes:
+    """The held-out episodes of `robot-stack eval --episodes {episodes} --seed {seed}`, drawn
+    once and replayed for each policy: the environment is built and reset here (maps, pairs,
+    geodesic tables, mover cells: the costly part of a check) and each `success` call steps a
+    deep copy of it, random state included, so every call meets the same episodes as the first
+    and as `evaluate.run_episodes` (copies frozen when they finish, no auto-reset)."""
+
+    def __init__(self, env_cfg: EnvConfig, episodes: int, seed: int) -> None:
+        from training.vec_env import VecGridEnv
+
+        self.max_steps = env_cfg.max_steps
+        self._env = VecGridEnv(env_cfg, episodes, seed=seed, split="eval", auto_reset=False)
+        self._obs = self._env.reset()
+
+    def success(self, agent: DQNAgent) -> tuple[NDArray[np.bool_], VecGridEnv]:
+        """Per-episode success of `agent` acting greedily, and the env the episodes ran in."""
+        env = copy.deepcopy(self._env)
+        obs = self._obs.copy()
+        active = np.ones(len(obs), dtype=bool)
+        success = np.zeros(len(obs), dtype=bool)
+        for _ in range(self.max_steps):
+            res = env.step(np.asarray(np.argmax(agent.q_values(obs), axis=1), dtype=np.int64))
+            success |= active & res.reached
+            active &= ~(res.terminated | res.truncated)
+            obs = res.obs
+            if not active.any():
+                break
+        return success, env
+
+
 def held_out_success(agent: DQNAgent, env_cfg: EnvConfig, episodes: int, seed: int
                      ) -> tuple[NDArray[np.bool_], VecGridEnv]:
     """Per-episode success of `agent` acting greedily on the held-out episodes that
@@ -137,13 +168,7 @@ def held_out_success(agent: DQNAgent, env_cfg: EnvConfig, episodes: int, seed: i
     `agent.q_values` is the online network under `torch.no_grad()`; argmax, as the exported
     policy acts, so a check and an ONNX evaluation of the same weights agree episode by episode.
     """
-    from training.evaluate import run_episodes
-
-    def greedy(env: VecGridEnv, obs: NDArray[np.float32]) -> NDArray[np.int64]:
-        return np.asarray(np.argmax(agent.q_values(obs), axis=1), dtype=np.int64)
-
-    ep, env = run_episodes(env_cfg, greedy, episodes, seed)
-    return ep.success, env
+    return HeldOutEpisodes(env_cfg, episodes, seed).success(agent)
 
 
 @dataclass
@@ -160,6 +185,7 @@ class TargetChecker:
     checks: list[Check] = field(default_factory=list)
     stopped: bool = False  # a scheduled check reached P and asked the trainer to stop
     _next_steps: int = field(init=False)
+    _episodes: HeldOutEpisodes | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._next_steps = self.spec.every_steps
@@ -174,7 +200,9 @@ class TargetChecker:
     def check(self, agent: DQNAgent, env_steps: int, wall_s: float, final: bool = False) -> Check:
         """Evaluate now, whatever the schedule; recorded in `checks`."""
         t0 = time.perf_counter()
-        success, _ = held_out_success(agent, self.env_cfg, self.spec.episodes, self.spec.seed)
+        if self._episodes is None:  # drawn at the first check (its time counted there)
+            self._episodes = HeldOutEpisodes(self.env_cfg, self.spec.episodes, self.spec.seed)
+        success, _ = self._episodes.success(agent)
         k, n = int(success.sum()), len(success)
         low, high = wilson_interval(k, n)
         c = Check(env_steps, wall_s, k, n, low, high, time.perf_counter() - t0, final)

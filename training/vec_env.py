@@ -26,7 +26,7 @@ from robot_stack.navigation.actions import get_action_set, step_cells
 from robot_stack.navigation.moving import MovingObstaclesBatch
 from robot_stack.navigation.observation import ObservationSpec, encode
 from training import maps
-from training.geodesic import batched_geodesic
+from training.geodesic import batched_geodesic, connected_labels
 from training.rewards import RewardWeights, reward, weights_for
 
 DISTANCES = ("geodesic", "euclidean")
@@ -122,6 +122,13 @@ class VecGridEnv:
             self._pool_seeds = np.arange(config.map_pool)
             self._pool: NDArray[np.bool_] | None = (maps.random_maps(config.map, self._pool_seeds)
                                                      if split == "train" else None)
+            # Without geodesic distances anywhere (the shaping, Eq. 7's term, an observation
+            # feature), a reset needs only to know that the goal is reachable: the pool's
+            # connected components, once, instead of a distance field per reset.
+            self._pool_labels: NDArray[np.int64] | None = None
+            if self._pool is not None and not self.uses_geodesic(config):
+                self._pool_labels = connected_labels(~self._pool)
+            self._pool_index = np.zeros(n_envs, dtype=np.int64)
         else:
             self._pool = None
             free = maps.free_cells(base.occupied)
@@ -169,6 +176,13 @@ class VecGridEnv:
         return get_action_set(name).to_json()
 
     @staticmethod
+    def uses_geodesic(config: EnvConfig) -> bool:
+        """Whether anything reads the distance fields `geo`: the potential (Eq. 7's progress
+        term and the shaping) unless `distance` is "euclidean", or the "geodesic" feature.
+        Evaluation reads them too (SPL's shortest length), and always has them."""
+        return config.distance != "euclidean" or "geodesic" in config.observation.features
+
+    @staticmethod
     def action_count(name: str) -> int:
         return get_action_set(name).n
 
@@ -185,6 +199,7 @@ class VecGridEnv:
             if self._pool is not None:
                 m = self.rng.integers(0, len(self._pool), size=idx.size)
                 self.occupied[idx] = self._pool[m]
+                self._pool_index[idx] = m
                 self.map_ids[idx] = self._pool_seeds[m]
             else:
                 seeds = maps.EVAL_SEED_BASE + self.rng.integers(0, 10 * c.map_pool, size=idx.size)
@@ -232,11 +247,16 @@ class VecGridEnv:
             if not ok.any():
                 continue
             sel = todo[ok]
-            geo = batched_geodesic(~self.occupied[sel], goal[ok], c.connectivity)
-            reachable = np.isfinite(geo[np.arange(sel.size), start[ok, 1], start[ok, 0]])
+            if self._pool_labels is not None:  # self.geo stays inf: nothing reads it
+                lab = self._pool_labels[self._pool_index[sel]]
+                r = np.arange(sel.size)
+                reachable = lab[r, start[ok, 1], start[ok, 0]] == lab[r, goal[ok, 1], goal[ok, 0]]
+            else:
+                geo = batched_geodesic(~self.occupied[sel], goal[ok], c.connectivity)
+                reachable = np.isfinite(geo[np.arange(sel.size), start[ok, 1], start[ok, 0]])
+                self.geo[sel[reachable]] = geo[reachable]
             done = sel[reachable]
             self.goal[done], self.start[done] = goal[ok][reachable], start[ok][reachable]
-            self.geo[done] = geo[reachable]
             todo = np.setdiff1d(todo, done)
         raise RuntimeError(f"could not sample reachable start/goal pairs on {c.map!r}")
 

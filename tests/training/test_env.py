@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
 import training.env
+from robot_stack.navigation.observation import ObservationSpec
 from training import maps
 from training.vec_env import EnvConfig, VecGridEnv
 
@@ -34,6 +37,34 @@ def test_vec_env_is_deterministic_for_a_seed() -> None:
             obs.append(env.step(rng.integers(0, 5, size=8)).obs)
         runs.append(np.stack(obs))
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("action_set", ["grid4", "grid8"])
+def test_maps_without_geodesic_draw_the_same_episodes_from_components(action_set: str) -> None:
+    # With euclidean distances and no geodesic feature a reset checks reachability on the
+    # pool's connected components instead of a distance field: the draws must not change.
+    nogeo = EnvConfig(map="random:12x12:30", mode="maps", distance="euclidean", action_set=action_set,
+                      observation=ObservationSpec(features=("occupancy", "goal", "heading")))
+    geo = replace(nogeo, distance="geodesic")
+    assert not VecGridEnv.uses_geodesic(nogeo)
+    assert VecGridEnv.uses_geodesic(geo)
+    fast, slow = VecGridEnv(nogeo, 16, seed=3), VecGridEnv(geo, 16, seed=3)
+    assert fast._pool_labels is not None
+    assert slow._pool_labels is None
+    rng = np.random.default_rng(0)
+    np.testing.assert_array_equal(fast.reset(), slow.reset())
+    resets = 0
+    for _ in range(300):
+        a = rng.integers(0, fast.actions.n, size=16)
+        r_fast, r_slow = fast.step(a), slow.step(a)
+        np.testing.assert_array_equal(r_fast.obs, r_slow.obs)
+        for name in ("start", "goal", "map_ids", "xy"):
+            np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+        resets += int((r_fast.terminated | r_fast.truncated).sum())
+    assert resets > 50
+    # and every drawn pair is reachable (the slow env's field is finite at the start)
+    rows = np.arange(16)
+    assert np.isfinite(slow.geo[rows, slow.start[:, 1], slow.start[:, 0]]).all()
 
 
 def test_held_out_pairs_are_never_drawn_in_training() -> None:

@@ -10,7 +10,7 @@ from robot_stack.navigation.actions import ACTION_SETS, MotionKind, get_action_s
 from robot_stack.navigation.grid import GridMap
 from robot_stack.navigation.observation import ObservationSpec, encode
 from robot_stack.navigation.planners import geodesic_distance
-from training.geodesic import batched_geodesic
+from training.geodesic import batched_geodesic, connected_labels
 
 
 def test_grid4_moves_follow_rep103_and_block_on_walls() -> None:
@@ -85,6 +85,21 @@ def test_batched_geodesic_equals_the_planner(connectivity: int) -> None:
     fields = batched_geodesic(~occ, free, connectivity)
     for f, (x, y) in zip(fields, free, strict=True):
         np.testing.assert_allclose(f, geodesic_distance(grid, (int(x), int(y)), connectivity))
+
+
+@pytest.mark.parametrize("connectivity", [4, 8])
+def test_connected_labels_agree_with_reachability(connectivity: int) -> None:
+    rng = np.random.default_rng(4)
+    occ = rng.random((6, 11, 9)) < 0.4  # dense enough for several components per map
+    labels = connected_labels(~occ)
+    assert (labels[occ] == -1).all()
+    for b in range(occ.shape[0]):
+        free = np.argwhere(~occ[b])[:, ::-1]
+        fields = batched_geodesic(~occ[b], free, connectivity)  # [goal, y, x]
+        reach = np.isfinite(fields[:, free[:, 1], free[:, 0]])  # [goal, start]
+        lab = labels[b, free[:, 1], free[:, 0]]
+        np.testing.assert_array_equal(reach, lab[:, None] == lab[None, :])
+    assert len(np.unique(labels[labels >= 0])) > occ.shape[0]  # the maps did split
 
 
 def test_bad_spec_is_a_user_error() -> None:

@@ -24,6 +24,25 @@ def test_sum_tree_internal_nodes_are_sums_of_children(updates: list[tuple[int, f
     np.testing.assert_allclose(tree.get(np.arange(13)), expected)
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.lists(st.tuples(st.integers(0, 12), st.floats(0.0, 100.0)), min_size=1, max_size=20),
+                min_size=1, max_size=8))
+def test_sum_tree_batched_updates_with_repeats_keep_every_sum(batches: list[list[tuple[int, float]]]) -> None:
+    # PER refreshes a whole minibatch at once, and a minibatch can hold a transition twice.
+    tree = SumTree(13)
+    expected = np.zeros(13)
+    for batch in batches:
+        idx = np.array([i for i, _ in batch])
+        p = np.array([v for _, v in batch])
+        tree.update(idx, p)
+        for i, v in batch:  # last wins
+            expected[i] = v
+    for node in range(1, tree._leaf0):
+        assert tree.nodes[node] == pytest.approx(tree.nodes[2 * node] + tree.nodes[2 * node + 1])
+    np.testing.assert_allclose(tree.get(np.arange(13)), expected)
+    assert tree.total == pytest.approx(expected.sum())
+
+
 def test_sum_tree_find_follows_cumulative_sums() -> None:
     tree = SumTree(5)
     tree.update(np.arange(5), np.array([1.0, 0.0, 3.0, 2.0, 4.0]))

@@ -13,15 +13,24 @@ from pathlib import Path
 import numpy as np
 import onnxruntime  # noqa: F401  (opens its usage db at import: once per process, not a leak)
 import pytest
+import torch
 
 from robot_stack.errors import UserInputError
 from training import maps
 from training.cli.train_cmd import target_line
 from training.dqn import DQNAgent
+from training.evaluate import run_episodes
 from training.pipeline import train_and_export
 from training.plots import training_curve
 from training.presets import get_preset
-from training.target import TargetChecker, TargetSpec, held_out_success, min_episodes_for, wilson_interval
+from training.target import (
+    HeldOutEpisodes,
+    TargetChecker,
+    TargetSpec,
+    held_out_success,
+    min_episodes_for,
+    wilson_interval,
+)
 from training.trainer import TrainConfig, train
 from training.vec_env import EnvConfig, VecGridEnv
 
@@ -128,6 +137,37 @@ def test_checks_run_on_held_out_episodes_only(env_cfg: EnvConfig) -> None:
         assert (env.map_ids >= maps.EVAL_SEED_BASE).all()
     again, _ = held_out_success(agent, env_cfg, 60, seed=5)
     np.testing.assert_array_equal(success, again)  # the same episodes every time
+
+
+def test_replayed_episodes_are_a_fresh_draw_each_time_movers_included() -> None:
+    # The checker draws its held-out episodes once and replays a copy for each check: every
+    # replay must be the episodes eval runs (same maps, pairs and mover random walk), whatever
+    # policy ran the replay before.
+    env_cfg = EnvConfig(map="random:10x10:6", mode="maps", moving=3)
+    probe = VecGridEnv(env_cfg, 1, seed=0)
+    agent = DQNAgent(probe.observe().shape[1], probe.actions.n, get_preset("idqn"))
+    held = HeldOutEpisodes(env_cfg, 50, seed=5)
+
+    def greedy(env: VecGridEnv, obs: np.ndarray) -> np.ndarray:
+        return np.asarray(np.argmax(agent.q_values(obs), axis=1), dtype=np.int64)
+
+    rng = np.random.default_rng(0)
+    outcomes = set()
+    for _ in range(3):
+        replayed, replay_env = held.success(agent)
+        fresh, fresh_env = held_out_success(agent, env_cfg, 50, seed=5)
+        ep, eval_env = run_episodes(env_cfg, greedy, 50, seed=5)
+        np.testing.assert_array_equal(replayed, fresh)
+        np.testing.assert_array_equal(replayed, ep.success)
+        for a, b in ((replay_env, fresh_env), (replay_env, eval_env)):
+            np.testing.assert_array_equal(a.movers, b.movers)
+            np.testing.assert_array_equal(a.xy, b.xy)
+            np.testing.assert_array_equal(a.map_ids, b.map_ids)
+        outcomes.add(replayed.tobytes())
+        with torch.no_grad():  # another policy for the next replay
+            for p in agent.q.parameters():
+                p.add_(torch.from_numpy(rng.normal(0, 0.5, tuple(p.shape)).astype(np.float32)))
+    assert len(outcomes) > 1  # the policies differed where it shows
 
 
 def test_checker_checks_at_each_multiple_and_not_between() -> None:
