@@ -180,7 +180,8 @@ def main() -> None:
     p.add_argument("--budget-s", type=float, default=240.0, help="training wall-time budget per agent")
     p.add_argument("--eval-every", type=int, default=10_000)
     p.add_argument("--target", type=float, default=0.95)
-    p.add_argument("--sb3", default="single,vec64", help="SB3 set-ups: single, vec64")
+    p.add_argument("--sb3", default="single,vec64",
+                   help="SB3 set-ups, comma separated: single, vec64 (none: ours only)")
     p.add_argument("--seed", type=int, default=0, help="first seed")
     p.add_argument("--seeds", type=int, default=3, help="seeds per agent (default 3)")
     p.add_argument("--json", action="store_true")
@@ -188,7 +189,11 @@ def main() -> None:
     torch.set_num_threads(1)
     env_cfg = EnvConfig(map="paper-env1")
     stepping = env_only_throughput(env_cfg)
-    setups = ["ours", *args.sb3.split(",")]
+    chosen = [s for s in args.sb3.split(",") if s and s != "none"]
+    unknown = sorted(set(chosen) - {"single", "vec64"})
+    if unknown:
+        p.error(f"--sb3: unknown set-up {unknown[0]!r} (known: single, vec64, none)")
+    setups = ["ours", *chosen]
     per_agent: dict[str, list[dict[str, Any]]] = {name: [] for name in setups}
     for seed in range(args.seed, args.seed + args.seeds):
         for setup in setups:
