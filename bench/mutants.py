@@ -407,6 +407,15 @@ MUTANTS: tuple[Mutant, ...] = (
       '            trails.append(z["trails"][offset:offset + n]',
       ("tests/training/test_compare_overlay.py",),
       "load_episodes decompresses the whole trails array once per episode (quadratic)"),
+    # --- the encoder gate after a stall: a late frame is not a jump -------------------------------
+    m("late_frame_rejected", "robot_stack/control_loop.py",
+      "        if not kept and anchor is not None and gate.plausible(anchor, states):",
+      "        if False:  # MUTANT", ("tests/robot_stack/test_control_loop.py",),
+      "a wheel frame received late after a stall is rejected as a jump and its motion lost"),
+    m("late_frame_anchor_kept_across_a_rejection", "robot_stack/control_loop.py",
+      "        anchor, self._anchor_states = self._anchor_states, None",
+      "        anchor = self._anchor_states  # MUTANT", ("tests/robot_stack/test_control_loop.py",),
+      "the way back from a one-sample spike passes as a late frame: odometry takes half the spike"),
     # --- training speed-ups that must not change what is trained (issue 13) ----------------------
     m("components_any_free_cell_reachable", "training/vec_env.py",
       "                reachable = lab[r, start[ok, 1], start[ok, 0]] == lab[r, goal[ok, 1], goal[ok, 0]]",

@@ -190,6 +190,7 @@ class ControlLoop:
         self.last_sent: tuple[float, float] = (0.0, 0.0)
         self._stop_request: tuple[StopCause, str] | None = None
         self._last_states: WheelStates | None = None
+        self._anchor_states: WheelStates | None = None  # the sample before the last, if its step was kept
         self._last_tick_s: float | None = None
         self._last_decision_s = 0.0
         self._t0 = 0.0
@@ -481,15 +482,26 @@ class ControlLoop:
         by the samples' own stamps: feedback that arrives in bursts (a busy link) then gives one
         larger, correctly timed increment. A step no wheel can make (the encoder gate) is left
         out and counted, and odometry re-bases on the new sample; too many of them stop the
-        robot. Returns why to stop, or None."""
+        robot. Returns why to stop, or None.
+
+        A sample's stamp is when the newest of its frames arrived, so after a stall one wheel's
+        frame can be older than the stamp says: the step out of that sample then crams the
+        stall's motion into one tick's interval. The gate is asked again from the sample before
+        (whose step in was kept) over both intervals, where the stamps are right; a step that
+        passes there is kept and counted as late (`EncoderGate.late_steps`)."""
         last = self._last_states
         if last is not None and states.stamp_s <= last.stamp_s:
             return None  # no new sample since the last tick
+        anchor, self._anchor_states = self._anchor_states, None
         self._last_states = states
         if last is None:
             return None
         gate = self.encoder_gate
-        if not gate.plausible(last, states):
+        kept = gate.plausible(last, states)
+        if not kept and anchor is not None and gate.plausible(anchor, states):
+            gate.late_steps += 1
+            kept = True
+        if not kept:
             steps = tuple(round(b - a, 4)
                           for a, b in zip(last.positions_rad, states.positions_rad, strict=True))
             out.append(("event", EventRecord(t_s=now, kind="encoder_rejected",
@@ -500,6 +512,7 @@ class ControlLoop:
                         f"{gate.max_rejections} implausible wheel steps within {gate.window_s} s "
                         f"(last {steps} rad)")
             return None
+        self._anchor_states = last
         self.estimator.predict(states.positions_rad[0] - last.positions_rad[0],
                                states.positions_rad[1] - last.positions_rad[1], states.stamp_s - last.stamp_s)
         if self.gyro is not None:

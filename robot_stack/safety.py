@@ -87,6 +87,7 @@ class EncoderGate:
         self.max_rejections = max_rejections
         self.window_s = window_s
         self.rejected = 0
+        self.late_steps = 0  # steps kept because they passed over two intervals (the loop's odometry)
         self._recent: list[float] = []
 
     def bound_rad(self, speed_before_rad_s: float, speed_after_rad_s: float, dt_s: float) -> float:

@@ -320,6 +320,81 @@ def test_one_encoder_jump_is_rejected_and_ridden_through(room_file: Path) -> Non
     assert math.hypot(result.estimate.pose.x_m - truth[0], result.estimate.pose.y_m - truth[1]) < 0.05
 
 
+@pytest.mark.parametrize("held_calls", [7, 9])
+def test_a_wheel_frame_received_late_is_not_an_encoder_jump(room_file: Path, held_calls: int) -> None:
+    """A stall (the OS, a busy bus) holds the feedback back for `held_calls` ticks; then one
+    sample arrives with the left wheel's fresh frame and the right wheel's old one (its fresh
+    frame still queued), stamped when the newest arrived, and the next sample has both. The step
+    into that one is the right wheel's whole stall of motion in one tick's stamps, beyond the
+    gate's bound for one tick, but from the last sample before the stall it is the motion of the
+    stall's whole interval: a step the wheel made, kept, so odometry loses nothing."""
+    from firmware_interface.types import WheelStates
+
+    rt, _ = make(room_file)
+    driver = rt.loop.driver
+    read = driver.read_wheel_states
+    calls = {"n": 0}
+    before: list[WheelStates] = []
+    first = 250  # cruising along the first leg
+
+    def stalled() -> WheelStates:
+        s = read()
+        calls["n"] += 1
+        n = calls["n"]
+        if n == first:
+            before.append(s)
+        if first < n < first + held_calls:
+            return before[0]  # nothing new: the loop skips odometry
+        if n == first + held_calls:
+            return WheelStates((s.positions_rad[0], before[0].positions_rad[1]),
+                               (s.velocities_rad_s[0], before[0].velocities_rad_s[1]), s.stamp_s, s.faults)
+        return s
+
+    driver.read_wheel_states = stalled  # type: ignore[method-assign]
+    sink = rt.sink
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.GOAL_REACHED
+    step = rt.loop.encoder_gate  # the right wheel's step after the stall was beyond one tick's bound
+    assert abs(before[0].velocities_rad_s[1]) * (held_calls + 1) * 0.01 > step.bound_rad(
+        before[0].velocities_rad_s[1], before[0].velocities_rad_s[1], 0.01)
+    assert result.encoder_rejections == 0
+    assert step.late_steps == 1
+    assert not [r for topic, r in sink.items()  # type: ignore[attr-defined]
+                if topic == "event" and r.kind == "encoder_rejected"]
+    truth = plant_of(rt).pose
+    assert result.estimate is not None
+    assert math.hypot(result.estimate.pose.x_m - truth[0], result.estimate.pose.y_m - truth[1]) < 0.01
+
+
+def test_a_one_sample_spike_is_rejected_both_ways_and_never_half_kept(room_file: Path) -> None:
+    """One sample reads 1 rad high on the left wheel, the next is right again. Both steps are
+    rejected: the way back must not pass as a late frame from the sample before the spike, or
+    odometry would take the -1 rad without the +1 rad before it."""
+    from firmware_interface.types import WheelStates
+
+    rt, _ = make(room_file)
+    driver = rt.loop.driver
+    read = driver.read_wheel_states
+    calls = {"n": 0}
+
+    def spiky() -> WheelStates:
+        s = read()
+        calls["n"] += 1
+        if calls["n"] == 250:
+            return WheelStates((s.positions_rad[0] + 1.0, s.positions_rad[1]), s.velocities_rad_s, s.stamp_s,
+                               s.faults)
+        return s
+
+    driver.read_wheel_states = spiky  # type: ignore[method-assign]
+    result = run_mission(rt, handle_signals=False)
+    assert result.cause is StopCause.GOAL_REACHED
+    assert result.encoder_rejections == 2
+    assert rt.loop.encoder_gate.late_steps == 0
+    truth = plant_of(rt).pose
+    assert result.estimate is not None
+    assert math.hypot(result.estimate.pose.x_m - truth[0], result.estimate.pose.y_m - truth[1]) < 0.05
+
+
 def test_repeated_encoder_jumps_stop_the_wheels(room_file: Path) -> None:
     def flap(loop: ControlLoop) -> None:
         if loop.timing.ticks >= 150 and loop.timing.ticks % 5 == 0:
