@@ -152,6 +152,7 @@ class LoopResult:
     energy: float
     telemetry_errors: int
     encoder_rejections: int = 0
+    encoder_late_steps: int = 0  # steps kept over two intervals: a wheel frame received late
 
 
 class ControlLoop:
@@ -575,4 +576,5 @@ class ControlLoop:
             log.debug("no estimate at the end", exc_info=True)
         return LoopResult(cause, reason, self.timing.ticks, self.timing.overruns, self.timing.deadline_misses,
                           self.clock.now() - self._t0, self.navigator.decisions, estimate,
-                          self.distance_m, self.energy, self.telemetry_errors, self.encoder_gate.rejected)
+                          self.distance_m, self.energy, self.telemetry_errors, self.encoder_gate.rejected,
+                          self.encoder_gate.late_steps)

@@ -268,6 +268,7 @@ class DemoSummary:
     telemetry_dropped: int
     executor: str = ""
     protocol: str = ""
+    encoder_late_steps: int = 0
     wall_s: float = math.nan
     png: str | None = None  # the trajectory plot, when one was drawn
 
@@ -346,6 +347,7 @@ def summarize(
         deadline_misses=result.deadline_misses,
         decisions=result.decisions,
         encoder_rejections=result.encoder_rejections,
+        encoder_late_steps=result.encoder_late_steps,
         telemetry_messages=int(rt.sink.stats.published),
         telemetry_dropped=int(rt.sink.stats.dropped),
         executor=cfg.motion.executor,
@@ -386,6 +388,7 @@ def print_summary(summary: DemoSummary) -> None:
     print(
         f"  loop                {s['loop_ticks']} ticks, {s['loop_overruns']} overruns, "
         f"{s['decisions']} decisions, {s['encoder_rejections']} encoder samples rejected"
+        + (f", {s['encoder_late_steps']} late wheel frames kept" if s.get("encoder_late_steps") else "")
     )
     print(f"  telemetry           {s['telemetry_messages']} messages ({s['telemetry_dropped']} dropped)")
     if "png" in s:

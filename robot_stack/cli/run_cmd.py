@@ -73,6 +73,7 @@ def result_dict(result: Any) -> dict[str, Any]:
             "duration_s": result.duration_s, "decisions": result.decisions,
             "distance_m": result.distance_m, "energy": result.energy,
             "encoder_rejections": result.encoder_rejections,
+            "encoder_late_steps": result.encoder_late_steps,
             "final_pose": None if est is None else [est.pose.x_m, est.pose.y_m, est.pose.yaw_rad]}
 
 

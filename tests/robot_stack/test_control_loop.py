@@ -358,7 +358,7 @@ def test_a_wheel_frame_received_late_is_not_an_encoder_jump(room_file: Path, hel
     assert abs(before[0].velocities_rad_s[1]) * (held_calls + 1) * 0.01 > step.bound_rad(
         before[0].velocities_rad_s[1], before[0].velocities_rad_s[1], 0.01)
     assert result.encoder_rejections == 0
-    assert step.late_steps == 1
+    assert step.late_steps == result.encoder_late_steps == 1
     assert not [r for topic, r in sink.items()  # type: ignore[attr-defined]
                 if topic == "event" and r.kind == "encoder_rejected"]
     truth = plant_of(rt).pose
