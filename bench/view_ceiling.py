@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from robot_stack.errors import UserInputError
 from robot_stack.navigation.actions import HEADING_DELTAS
 from robot_stack.navigation.observation import ObservationSpec
 from training.evaluate import run_episodes, summarise
@@ -123,6 +124,14 @@ def main(argv: list[str] | None = None) -> int:
     env_cfg = EnvConfig(map=args.map, mode="maps" if args.map.startswith("random:") else "known",
                         reward="eq7", distance="euclidean",
                         observation=ObservationSpec(features=("occupancy", "goal", "heading")))
+    if args.episodes < 1:
+        print(f"view_ceiling: --episodes {args.episodes}: must be at least 1", file=sys.stderr)
+        return 2
+    try:
+        VecGridEnv(env_cfg, 1, seed=args.seed, split="eval")  # the map and the task, checked first
+    except UserInputError as exc:
+        print(f"view_ceiling: {exc}", file=sys.stderr)
+        return 2
     print(f"{args.map}, {args.episodes} held-out episodes (seed {args.seed}), {env_cfg.action_set}")
     print(f"{'view':<24} {'success (Wilson 95 %)':<24} {'SPL':>6} {'path / shortest':>16}")
     rows = [(0, False)] + [(wd, mem) for wd in windows for mem in (True, False)]
