@@ -154,7 +154,7 @@ MUTANTS: tuple[Mutant, ...] = (
       "        except DriverError as exc:  # MUTANT\n            return None",
       (LOOP_T,), "a DriverError from the link is treated as a good tick"),
     m("loop_encoder_gate_off", CL,
-      "        if not gate.plausible(last, states):", "        if False:  # MUTANT",
+      "        kept = gate.plausible(last, states)", "        kept = True  # MUTANT",
       (LOOP_T, "tests/robot_stack/test_encoder_gate.py"),
       "the loop's per-sample encoder gate lets every wheel step into odometry"),
     m("loop_wheel_tracking_off", CL,
