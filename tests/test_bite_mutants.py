@@ -42,6 +42,14 @@ def test_every_mutant_names_existing_files_and_tests() -> None:
     assert sum(mu.issue for mu in mutants.MUTANTS) >= 5
 
 
+def test_every_mutant_still_applies_to_the_tree() -> None:
+    # A mutant whose old text moved away plants nothing: the code it guarded is then unguarded
+    # until someone runs the mutants. Each edit's old text must be found exactly once.
+    stale = [(mu.name, e.path) for mu in mutants.MUTANTS for e in mu.edits
+             if (ROOT / e.path).read_text().count(e.old) != 1]
+    assert stale == []
+
+
 def _tree(tmp_path: Path, source: str, test: str) -> Path:
     tree = tmp_path / "src"
     (tree / "robot_stack").mkdir(parents=True)
