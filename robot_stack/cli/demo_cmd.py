@@ -388,7 +388,8 @@ def print_summary(summary: DemoSummary) -> None:
     print(
         f"  loop                {s['loop_ticks']} ticks, {s['loop_overruns']} overruns, "
         f"{s['decisions']} decisions, {s['encoder_rejections']} encoder samples rejected"
-        + (f", {s['encoder_late_steps']} late wheel frames kept" if s.get("encoder_late_steps") else "")
+        + (f", {s['encoder_late_steps']} late wheel frame{'s' if s['encoder_late_steps'] != 1 else ''} kept"
+           if s.get("encoder_late_steps") else "")
     )
     print(f"  telemetry           {s['telemetry_messages']} messages ({s['telemetry_dropped']} dropped)")
     if "png" in s:
