@@ -110,7 +110,9 @@ def main() -> int:
             state = "FAILED " + row.get("error", row.get("stop_cause", "")) if row["failed"] else (
                 f"dist {row['distance_error_pct']:+.2f} %  time {row['time_deviation_pct']:+.2f} %  "
                 f"xtrack p99 {row['tracking_p99_cm']:.2f} cm (truth {row['cross_track_p99_cm']:.2f})  "
-                f"ekf {row['ekf_final_error_m'] * 100:.1f} cm  overruns {row['loop_overruns']}")
+                f"ekf {row['ekf_final_error_m'] * 100:.1f} cm  overruns {row['loop_overruns']}  "
+                f"encoder rejected {row.get('encoder_rejections', 0)} "
+                f"late {row.get('encoder_late_steps', 0)}")
             print(f"[{n:3d}/{len(plan)} {time.monotonic() - t0:6.0f} s] {row['executor']:7s} "
                   f"{row['protocol']:15s} {row['env']} seed {row['seed']}: {state}",
                   file=sys.stderr, flush=True)
@@ -122,7 +124,7 @@ def main() -> int:
           f"median / worst (largest magnitude); jobs {args.jobs}")
     names = (k.replace("_pct", " %").replace("_cm", " cm").replace("_", " ") for k in keys)
     header = f"{'executor':8s} {'protocol':15s} {'env':10s} {'ok':>5s} " + " ".join(
-        f"{name:>22s}" for name in names) + "  overruns"
+        f"{name:>22s}" for name in names) + "  overruns  encoder rejected / late frames kept"
     print(header)
     groups = itertools.groupby(sorted(rows, key=lambda r: (r["env"], r["protocol"], r["executor"])),
                                key=lambda r: (r["env"], r["protocol"], r["executor"]))
@@ -131,8 +133,10 @@ def main() -> int:
         ok = sum(not r["failed"] for r in g)
         cells = " ".join(f"{m:+9.2f} / {w:+9.2f}  " for m, w in (summarize(g, k) for k in keys))
         overruns = [r.get("loop_overruns", 0) for r in g if not r["failed"]]
+        rejected = sum(r.get("encoder_rejections", 0) for r in g if not r["failed"])
+        late = sum(r.get("encoder_late_steps", 0) for r in g if not r["failed"])
         print(f"{executor:8s} {protocol:15s} {env:10s} {ok:>2d}/{len(g):<2d} {cells} {sum(overruns):>3d} "
-              f"(max {max(overruns, default=0)})")
+              f"(max {max(overruns, default=0)})  {rejected} / {late}")
     print("\nall environments and protocols, per executor (median / worst) against the targets:")
     for executor in args.executors:
         g = [r for r in rows if r["executor"] == executor]
