@@ -27,30 +27,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from robot_stack.errors import UserInputError
-from robot_stack.navigation.actions import HEADING_DELTAS
+from robot_stack.navigation.actions import HEADING_DELTAS, get_action_set
 from robot_stack.navigation.observation import ObservationSpec
 from training.evaluate import run_episodes, summarise
+from training.geodesic import batched_geodesic
 from training.vec_env import EnvConfig, VecGridEnv
-
-UNREACHED = 10**6
-
-
-def distances_to_goal(passable: NDArray[np.bool_], goal: NDArray[np.int64]) -> NDArray[np.int64]:
-    """Grid4 step counts to each copy's goal over its `passable` cells, (n, H, W); a batched
-    wavefront (every copy relaxes at once until none changes)."""
-    n, h, w = passable.shape
-    d = np.full((n, h + 2, w + 2), UNREACHED, dtype=np.int64)  # a blocked border
-    rows = np.arange(n)
-    d[rows, goal[:, 1] + 1, goal[:, 0] + 1] = 0
-    inner = np.zeros_like(d, dtype=bool)
-    inner[:, 1:-1, 1:-1] = passable
-    while True:
-        best = np.minimum.reduce([d[:, :-2, 1:-1], d[:, 2:, 1:-1], d[:, 1:-1, :-2], d[:, 1:-1, 2:]]) + 1
-        new = np.where(inner[:, 1:-1, 1:-1], np.minimum(d[:, 1:-1, 1:-1], best), UNREACHED)
-        new[rows, goal[:, 1], goal[:, 0]] = 0
-        if np.array_equal(new, d[:, 1:-1, 1:-1]):
-            return new
-        d[:, 1:-1, 1:-1] = new
 
 
 class WindowPlanner:
@@ -61,6 +42,7 @@ class WindowPlanner:
 
     def __init__(self, action_set: str, window: int, memory: bool) -> None:
         prims = VecGridEnv.action_table(action_set)["primitives"]
+        self.connectivity = get_action_set(action_set).connectivity
         self.deltas = np.array([HEADING_DELTAS[p["heading"]] if p["heading"] >= 0 else (0, 0) for p in prims])
         self.window, self.memory = window, memory
         self.seen: NDArray[np.bool_] | None = None
@@ -80,11 +62,11 @@ class WindowPlanner:
             view = (np.abs(ys - y[:, None, None]) <= r) & (np.abs(xs - x[:, None, None]) <= r)
             self.seen = (self.seen | view) if self.memory else view
         passable = ~(occupied & self.seen)
-        d = distances_to_goal(passable, env.goal.astype(np.int64))
+        d = batched_geodesic(passable, env.goal, self.connectivity)  # inf where blocked or cut off
         nx, ny = x[:, None] + self.deltas[None, :, 0], y[:, None] + self.deltas[None, :, 1]
         inside = (nx >= 0) & (nx < w) & (ny >= 0) & (ny < h)
         cx, cy = np.clip(nx, 0, w - 1), np.clip(ny, 0, h - 1)
-        cost = np.where(inside, d[np.arange(n)[:, None], cy, cx], UNREACHED)
+        cost = np.where(inside, d[np.arange(n)[:, None], cy, cx], np.inf)
         return np.asarray(np.argmin(cost, axis=1), dtype=np.int64)
 
 
