@@ -21,6 +21,7 @@ Run it on an otherwise idle machine: the figures are wall-clock.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import statistics
 import sys
@@ -63,7 +64,7 @@ def measure(names: list[str], repeats: int) -> dict[str, Any]:
         for seed in range(repeats):
             checker = TargetChecker(spec, cfg.env) if spec is not None else None
             t0 = time.perf_counter()
-            res = train(TrainConfig(**{**cfg.__dict__, "seed": seed}), on_log=checker)
+            res = train(dataclasses.replace(cfg, seed=seed), on_log=checker)
             total = time.perf_counter() - t0
             checks = checker.checks_s if checker else 0.0
             runs.append({"env_steps": res.env_steps, "train_s": res.wall_s, "checks_s": checks,

@@ -128,7 +128,6 @@ class VecGridEnv:
             self._pool_labels: NDArray[np.int64] | None = None
             if self._pool is not None and not self.uses_geodesic(config):
                 self._pool_labels = connected_labels(~self._pool)
-            self._pool_index = np.zeros(n_envs, dtype=np.int64)
         else:
             self._pool = None
             free = maps.free_cells(base.occupied)
@@ -199,7 +198,6 @@ class VecGridEnv:
             if self._pool is not None:
                 m = self.rng.integers(0, len(self._pool), size=idx.size)
                 self.occupied[idx] = self._pool[m]
-                self._pool_index[idx] = m
                 self.map_ids[idx] = self._pool_seeds[m]
             else:
                 seeds = maps.EVAL_SEED_BASE + self.rng.integers(0, 10 * c.map_pool, size=idx.size)
@@ -248,7 +246,7 @@ class VecGridEnv:
                 continue
             sel = todo[ok]
             if self._pool_labels is not None:  # self.geo stays inf: nothing reads it
-                lab = self._pool_labels[self._pool_index[sel]]
+                lab = self._pool_labels[self.map_ids[sel]]  # a pool map's id is its index (seeds 0..)
                 r = np.arange(sel.size)
                 reachable = lab[r, start[ok, 1], start[ok, 0]] == lab[r, goal[ok, 1], goal[ok, 0]]
             else:
