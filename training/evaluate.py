@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,7 +31,7 @@ from robot_stack.navigation.metrics import ObjectiveWeights, score_trajectory, s
 from robot_stack.navigation.observation import encode
 from robot_stack.navigation.planners import lattice_plan
 from robot_stack.navigation.trajectory import cells_to_trajectory
-from training.vec_env import EnvConfig, VecGridEnv
+from training.vec_env import EnvConfig, StepResult, VecGridEnv
 
 # decide(env, obs) -> actions for every env copy; the env exposes the true state for planners.
 Decide = Callable[[VecGridEnv, NDArray[np.float32]], NDArray[np.int64]]
@@ -109,6 +109,22 @@ def greedy_success(agent: Any, env_cfg: EnvConfig, episodes: int, seed: int, spl
     return float(success.mean())
 
 
+def step_until_done(env: VecGridEnv, obs: NDArray[np.float32], decide: Decide, max_steps: int
+                    ) -> Iterator[tuple[StepResult, NDArray[np.bool_]]]:
+    """Step `env` (reset, `auto_reset=False`: finished copies freeze) with `decide` from `obs`
+    until every copy has ended or `max_steps` steps; yields each step's result and the copies
+    that were still running when it was taken. The one stepping loop of an evaluation and of a
+    time-to-target check, so the two meet the same episodes."""
+    active = np.ones(len(obs), dtype=bool)
+    for _ in range(max_steps):
+        res = env.step(decide(env, obs))
+        yield res, active
+        active = active & ~(res.terminated | res.truncated)
+        obs = res.obs
+        if not active.any():
+            return
+
+
 def run_episodes(env_cfg: EnvConfig, decide: Decide, episodes: int, seed: int,
                  on_start: Callable[[VecGridEnv], None] | None = None) -> tuple[Episodes, VecGridEnv]:
     """Run `episodes` held-out episodes (one per env copy) with `decide`; returns records and env.
@@ -129,28 +145,22 @@ def run_episodes(env_cfg: EnvConfig, decide: Decide, episodes: int, seed: int,
              for i in range(n)]
     trace = [env.xy.copy()]
     mover_trace = [env.movers.copy()]
-    active = np.ones(n, dtype=bool)
     success = np.zeros(n, dtype=bool)
     collided = np.zeros(n, dtype=bool)
     taken = np.zeros(n)
     rewards = np.zeros(n)
     lengths = np.zeros(n, dtype=np.int64)
-    for _ in range(env_cfg.max_steps):
-        before = env.xy.copy()
-        res = env.step(decide(env, obs))
+    before = env.xy.copy()
+    for res, active in step_until_done(env, obs, decide, env_cfg.max_steps):
         moved = np.linalg.norm(res.xy_after - before, axis=1)
         taken += np.where(active, moved, 0.0)
         rewards += np.where(active, res.reward, 0.0)
-        ended = res.terminated | res.truncated
         success |= active & res.reached
         collided |= active & res.collided
         trace.append(np.where(active[:, None], res.xy_after, trace[-1]))
         mover_trace.append(env.movers.copy())
         lengths += active
-        active &= ~ended
-        obs = res.obs
-        if not active.any():
-            break
+        before = env.xy.copy()
     cells = np.stack(trace)  # (T + 1, n, 2)
     movers = np.stack(mover_trace)  # (T + 1, n, K, 2)
     trails = [movers[: lengths[i] + 1, i].copy() for i in range(n)]

@@ -145,17 +145,15 @@ class HeldOutEpisodes:
 
     def success(self, agent: DQNAgent) -> tuple[NDArray[np.bool_], VecGridEnv]:
         """Per-episode success of `agent` acting greedily, and the env the episodes ran in."""
+        from training.evaluate import step_until_done
+
+        def greedy(env: VecGridEnv, obs: NDArray[np.float32]) -> NDArray[np.int64]:
+            return np.asarray(np.argmax(agent.q_values(obs), axis=1), dtype=np.int64)
+
         env = copy.deepcopy(self._env)
-        obs = self._obs.copy()
-        active = np.ones(len(obs), dtype=bool)
-        success = np.zeros(len(obs), dtype=bool)
-        for _ in range(self.max_steps):
-            res = env.step(np.asarray(np.argmax(agent.q_values(obs), axis=1), dtype=np.int64))
+        success = np.zeros(len(self._obs), dtype=bool)
+        for res, active in step_until_done(env, self._obs.copy(), greedy, self.max_steps):
             success |= active & res.reached
-            active &= ~(res.terminated | res.truncated)
-            obs = res.obs
-            if not active.any():
-                break
         return success, env
 
 
