@@ -2,8 +2,9 @@
 makes, over a fixed number of steps (so two versions of the code do the same work).
 
 - `paper`: the paper profile's IDQN on paper-env1, one environment, a gradient step per step;
-- `ours-target`: our DQN on paper-env2 to 0.9 held-out success, checks included (their time
-  is printed apart: it is what early stopping costs);
+- `ours-target`: our DQN on paper-env2 with time-to-target checks every 20,000 steps (their
+  time is printed apart: it is what early stopping costs); the target, 0.98, is out of reach in
+  200k steps, so every run does all nine checks;
 - `nogeo-visits`: IDQN on unseen random 20 × 20 maps without geodesic information (the
   `maps-nogeo-visits` scenario of bench/train_targets.py), 64 environments.
 
