@@ -93,6 +93,10 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, ValueError) as exc:
             print(f"train_speed: --compare: {exc}", file=sys.stderr)
             return 2
+        for path, doc in zip(args.compare, (base, head), strict=True):
+            if not isinstance(doc, dict) or not isinstance(doc.get("rows"), dict):
+                print(f"train_speed: --compare: {path}: not an output of --json (no 'rows')", file=sys.stderr)
+                return 2
         print(f"{'row':<14} {'base steps/s':>13} {'head steps/s':>13} {'ratio':>6} "
               f"{'base s/check':>13} {'head s/check':>13}")
         for name, h in head["rows"].items():
