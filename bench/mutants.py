@@ -89,6 +89,8 @@ VISIT_T = "tests/robot_stack/test_visit_memory.py"
 DQN, REPLAY, NETS = "training/dqn.py", "training/replay.py", "training/networks.py"
 TRAINER, REWARDS, SCHED = "training/trainer.py", "training/rewards.py", "training/schedules.py"
 PARTS_T = "tests/training/test_parts_on.py"
+MASK_T = "tests/training/test_action_mask.py"
+POLICY_T = "tests/training/test_policy_net.py"
 
 MUTANTS: tuple[Mutant, ...] = (
     # --- the five bugs issue 9 names ---------------------------------------------------------
@@ -455,8 +457,8 @@ MUTANTS: tuple[Mutant, ...] = (
       "self.value(z) + adv - adv.mean(dim=1, keepdim=True)", "self.value(z) + adv",
       (PARTS_T,), "the dueling head is V + A, not V + A - mean(A) (V and A not identifiable)"),
     m("dueling_switch_ignored", DQN,
-      "QNetwork(obs_size, n_actions, config.hidden, config.dueling)",
-      "QNetwork(obs_size, n_actions, config.hidden, False)  # MUTANT",
+      "QNetwork(obs_size, n_actions, config.hidden, config.dueling, self.blocked)",
+      "QNetwork(obs_size, n_actions, config.hidden, False, self.blocked)  # MUTANT",
       (PARTS_T,), "dueling=True builds a plain head"),
     m("per_weights_ignored", DQN,
       "loss = (weights * per_sample).mean()",
@@ -546,6 +548,42 @@ MUTANTS: tuple[Mutant, ...] = (
       '        elif c.target_update == "hard" and self.updates % c.target_every == 0:',
       "        elif self.updates % c.target_every == 0:  # MUTANT", (PARTS_T,),
       "target_update='episodes' also copies every target_every gradient steps"),
+    # the blocked-action mask (networks.py; tests/training/test_action_mask.py)
+    m("mask_window_transposed", NETS,
+      "        return (dy + r) * spec.window + (dx + r)",
+      "        return (dx + r) * spec.window + (dy + r)  # MUTANT",
+      (MASK_T,), "the mask reads the window transposed: 'up' is blocked by the cell to the right"),
+    m("mask_not_in_network", NETS,
+      "        if not self.masked:\n            return q", "        if True:  # MUTANT\n            return q",
+      (MASK_T,), "the network (and so the ONNX file and the robot) leaves blocked actions their Q-values"),
+    m("mask_switch_ignored_by_agent", DQN,
+      "        self.blocked = blocked if config.mask_blocked else None",
+      "        self.blocked = None  # MUTANT",
+      (MASK_T,), "mask_blocked=True trains an unmasked agent"),
+    m("mask_epsilon_draws_blocked", DQN,
+      "        random = np.argmax(np.where(free, rng.random(q.shape), -1.0), axis=1)",
+      "        random = rng.integers(0, self.n_actions, size=len(q))  # MUTANT",
+      (MASK_T,), "a masked agent's ε-random action may drive into a wall"),
+    m("mask_noise_spread_over_blocked", DQN,
+      "            qf = np.where(free, q, np.nan)", "            qf = q  # MUTANT",
+      (MASK_T,), "the noise's Q spread counts −MASKED_Q: any σ explores uniformly (σ_t means nothing)"),
+    m("mask_lost_at_export", "training/cli/export_cmd.py",
+      "if agent_cfg.mask_blocked else None", "if False else None  # MUTANT",
+      (MASK_T,), "robot-stack export rebuilds a masked checkpoint without its mask"),
+    # the policy network a run ships (policy_net; tests/training/test_policy_net.py)
+    m("policy_net_always_online", DQN,
+      '        return self.target if self.config.policy_net == "target" else self.q',
+      "        return self.q  # MUTANT", (POLICY_T,), "policy_net='target' still ships the online network"),
+    m("policy_net_ignored_by_export", "training/pipeline.py",
+      "    export_artifact(result.agent.policy, sample_observations(cfg)",
+      "    export_artifact(result.agent.q, sample_observations(cfg)",
+      (POLICY_T,), "a run checks the averaged network but exports the online one"),
+    m("policy_net_ignored_by_checks", "training/target.py",
+      "np.argmax(agent.policy_q_values(obs), axis=1)", "np.argmax(agent.q_values(obs), axis=1)",
+      (POLICY_T,), "time-to-target checks judge the online network, not the policy the run exports"),
+    m("policy_net_ignored_by_export_cmd", "training/cli/export_cmd.py",
+      'state["target" if agent_cfg.policy_net == "target" else "q"]', 'state["q"]',
+      (POLICY_T,), "robot-stack export rebuilds the online network from a policy_net='target' checkpoint"),
     m("trainer_never_reports_episodes", TRAINER,
       '                agent.episodes_finished(1)  # the "episodes" target sync counts them',
       "                pass  # MUTANT", (PARTS_T,),

@@ -15,7 +15,13 @@ Parts, each a field of `DQNConfig`:
   every `target_every_episodes` finished episodes (the paper's Table 2: every 100 episodes;
   the trainer reports finished episodes through `episodes_finished`);
 - the TD loss, Huber (default) or Eq. 2's squared error (`loss = "mse"`, the paper profile),
-  weighted by PER's importance weights; and gradient-norm clipping (`grad_clip`, 0 = off).
+  weighted by PER's importance weights; and gradient-norm clipping (`grad_clip`, 0 = off);
+- the policy network (`policy_net`): the online network, or with Polyak sync the target
+  network, an exponential average of the online weights over ~1/τ updates (Polyak and Juditsky
+  1992's averaged iterate), which is what a run then exports and checks;
+- the blocked-action mask (`mask_blocked`, networks.py): actions into a blocked cell the
+  observation shows get Q = −MASKED_Q inside the network, so acting (both exploration rules)
+  and the bootstrap target only ever choose among free actions.
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from training.schedules import adaptive_lr
 
 TARGET_UPDATES = ("hard", "polyak", "episodes")
 LOSSES = ("huber", "mse")
+POLICY_NETS = ("online", "target")
 
 
 @dataclass(frozen=True)
@@ -74,6 +81,8 @@ class DQNConfig:
     learning_starts: int = 1_000  # transitions collected before the first update
     train_every: int = 1  # vector steps between gradient phases
     gradient_steps: int = 1  # gradient steps per phase
+    mask_blocked: bool = False  # never choose (or bootstrap from) an action into a blocked cell (networks.py)
+    policy_net: str = "online"  # the net a run exports and checks: "online" or "target" (Polyak's average)
 
     def __post_init__(self) -> None:
         # Each field of its declared kind (`--set lr=abc` or `hidden=oops` would otherwise fail
@@ -108,6 +117,13 @@ class DQNConfig:
             raise UserInputError(f"tau: must be in (0, 1], got {self.tau!r}")
         if self.loss not in LOSSES:
             raise UserInputError(f"loss: must be one of {', '.join(LOSSES)}, got {self.loss!r}")
+        if self.policy_net not in POLICY_NETS:
+            raise UserInputError(f"policy_net: must be one of {', '.join(POLICY_NETS)}, "
+                                 f"got {self.policy_net!r}")
+        if self.policy_net == "target" and self.target_update != "polyak":
+            raise UserInputError(f"policy_net: 'target' needs target_update='polyak' (the target is then "
+                                 f"the average of the online weights; with {self.target_update!r} it is a "
+                                 "stale copy)")
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -131,9 +147,14 @@ class UpdateStats:
 class DQNAgent:
     """Online and target Q-networks, the optimiser and the exploration rule."""
 
-    def __init__(self, obs_size: int, n_actions: int, config: DQNConfig) -> None:
+    def __init__(self, obs_size: int, n_actions: int, config: DQNConfig,
+                 blocked: NDArray[np.float32] | None = None) -> None:
+        """`blocked`: `networks.blocked_matrix` of the task, required when `config.mask_blocked`."""
         self.config, self.n_actions = config, n_actions
-        self.q = QNetwork(obs_size, n_actions, config.hidden, config.dueling)
+        if config.mask_blocked and blocked is None:
+            raise ValueError("mask_blocked: the agent needs the task's blocked_matrix")
+        self.blocked = blocked if config.mask_blocked else None
+        self.q = QNetwork(obs_size, n_actions, config.hidden, config.dueling, self.blocked)
         self.target = copy.deepcopy(self.q)
         for p in self.target.parameters():
             p.requires_grad_(False)
@@ -144,14 +165,27 @@ class DQNAgent:
         self.episodes = 0  # finished episodes reported by the trainer (the "episodes" target sync)
 
     # -- acting ---------------------------------------------------------------------------
+    @property
+    def policy(self) -> QNetwork:
+        """The network the run's policy is: what is exported, checked and evaluated (`policy_net`)."""
+        return self.target if self.config.policy_net == "target" else self.q
+
     def q_values(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        """The online network's values (what exploration acts on)."""
         with torch.no_grad():
             return np.asarray(self.q(torch.from_numpy(obs)).numpy(), dtype=np.float32)
+
+    def policy_q_values(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        """The policy network's values (greedy checks act on them, as the exported file will)."""
+        with torch.no_grad():
+            return np.asarray(self.policy(torch.from_numpy(obs)).numpy(), dtype=np.float32)
 
     def act(self, obs: NDArray[np.float32], explore: float, rng: np.random.Generator) -> NDArray[np.int64]:
         """Actions for a batch of observations; `explore` is ε or σ_t (see `exploration`)."""
         q = self.q_values(obs)
         n = q.shape[0]
+        if self.blocked is not None:
+            return self._act_masked(obs, q, explore, rng)
         if self.config.exploration == "gaussian":
             spread = np.maximum(q.max(axis=1, keepdims=True) - q.min(axis=1, keepdims=True), 1e-3)
             noisy = q + explore * spread * rng.standard_normal(q.shape)
@@ -159,6 +193,22 @@ class DQNAgent:
         greedy = np.argmax(q, axis=1)
         random = rng.integers(0, self.n_actions, size=n)
         return np.where(rng.random(n) < explore, random, greedy).astype(np.int64)
+
+    def _act_masked(self, obs: NDArray[np.float32], q: NDArray[np.float32], explore: float,
+                    rng: np.random.Generator) -> NDArray[np.int64]:
+        """`act` among the free actions only: the noise's Q spread is over them, and a random
+        ε action is drawn from them (every state has one: the goal is reachable from it)."""
+        assert self.blocked is not None
+        free = (obs @ self.blocked) < 0.5
+        if self.config.exploration == "gaussian":
+            qf = np.where(free, q, np.nan)
+            spread = np.maximum(np.nanmax(qf, axis=1, keepdims=True) - np.nanmin(qf, axis=1, keepdims=True),
+                                1e-3)
+            noise = explore * spread * rng.standard_normal(q.shape)
+            return np.asarray(np.argmax(np.where(free, q + noise, -np.inf), axis=1), dtype=np.int64)
+        greedy = np.argmax(q, axis=1)
+        random = np.argmax(np.where(free, rng.random(q.shape), -1.0), axis=1)
+        return np.asarray(np.where(rng.random(len(q)) < explore, random, greedy), dtype=np.int64)
 
     def exploration_value(self, episodes: int) -> float:
         c = self.config

@@ -100,7 +100,7 @@ def greedy_success(agent: Any, env_cfg: EnvConfig, episodes: int, seed: int, spl
     done = np.zeros(episodes, bool)
     success = np.zeros(episodes, bool)
     for _ in range(env_cfg.max_steps):
-        res = env.step(np.argmax(agent.q_values(obs), axis=1))
+        res = env.step(np.argmax(agent.policy_q_values(obs), axis=1))
         success |= ~done & res.reached
         done |= res.terminated | res.truncated
         obs = res.obs

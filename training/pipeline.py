@@ -55,7 +55,8 @@ def train_and_export(cfg: TrainConfig, out: Path, eval_episodes: int = 200,
     training_curve(result.episode_rewards, out / "training_curve.png",
                    f"{cfg.algo} on {cfg.env.map} (seed {cfg.seed})")
     meta = config_to_json(cfg)
-    export_artifact(result.agent.q, sample_observations(cfg), out, observation=cfg.env.observation.to_json(),
+    export_artifact(result.agent.policy, sample_observations(cfg), out,
+                    observation=cfg.env.observation.to_json(),
                     action_set=VecGridEnv.action_table(cfg.env.action_set),
                     env=cfg.env.to_json(),
                     algorithm={"name": cfg.algo, "profile": cfg.profile, "seed": cfg.seed,

@@ -148,7 +148,7 @@ class HeldOutEpisodes:
         from training.evaluate import step_until_done
 
         def greedy(env: VecGridEnv, obs: NDArray[np.float32]) -> NDArray[np.int64]:
-            return np.asarray(np.argmax(agent.q_values(obs), axis=1), dtype=np.int64)
+            return np.asarray(np.argmax(agent.policy_q_values(obs), axis=1), dtype=np.int64)
 
         env = copy.deepcopy(self._env)
         success = np.zeros(len(self._obs), dtype=bool)
@@ -163,8 +163,9 @@ def held_out_success(agent: DQNAgent, env_cfg: EnvConfig, episodes: int, seed: i
     `robot-stack eval --episodes {episodes} --seed {seed}` runs, and the env they ran in (its
     `start`, `goal` and `map_ids` say which pairs or maps they were).
 
-    `agent.q_values` is the online network under `torch.no_grad()`; argmax, as the exported
-    policy acts, so a check and an ONNX evaluation of the same weights agree episode by episode.
+    `agent.policy_q_values` is the policy network (`policy_net`) under `torch.no_grad()`; argmax,
+    as the exported policy acts, so a check and an ONNX evaluation of the same weights agree
+    episode by episode.
     """
     return HeldOutEpisodes(env_cfg, episodes, seed).success(agent)
 

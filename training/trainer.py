@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from training.dqn import DQNAgent, DQNConfig
+from training.networks import blocked_matrix
 from training.replay import ReplayBuffer
 from training.rewards import shaping_term
 from training.schedules import linear
@@ -79,7 +80,8 @@ def train(cfg: TrainConfig, out_dir: Path | None = None,
     env = VecGridEnv(cfg.env, cfg.n_envs, seed=cfg.seed)
     obs = env.reset()
     reward_scale = max(abs(env.weights.goal), abs(env.weights.collision), 1e-6)
-    agent = DQNAgent(obs.shape[1], env.actions.n, a)
+    agent = DQNAgent(obs.shape[1], env.actions.n, a,
+                     blocked_matrix(cfg.env.observation, cfg.env.action_set) if a.mask_blocked else None)
     buffer = ReplayBuffer(a.buffer_size, cfg.n_envs, obs.shape[1], n_step=a.n_step, gamma=a.gamma,
                           prioritized=a.prioritized, alpha=a.per_alpha)
     # The agent learns r / reward_scale (Q-values of order 1, whatever the scheme's constants),

@@ -60,7 +60,7 @@ def _network_from_checkpoint(ckpt: Path, state: Any, meta: Any) -> tuple[Any, An
     """The Q-network, the train config and the manifest's `algorithm` entry a checkpoint holds.
     A checkpoint with missing or malformed keys (config fields, network weights) is a
     UserInputError naming what is wrong, found before anything is written."""
-    from training.networks import QNetwork
+    from training.networks import QNetwork, blocked_matrix
     from training.presets import get_preset
     from training.trainer import TrainConfig
     from training.vec_env import EnvConfig, VecGridEnv
@@ -74,11 +74,12 @@ def _network_from_checkpoint(ckpt: Path, state: Any, meta: Any) -> tuple[Any, An
                           n_envs=meta["n_envs"])
         algorithm = {"name": meta["algo"], "profile": profile, "seed": meta["seed"],
                      "hyperparameters": meta["agent"], "n_envs": meta["n_envs"], "budget": meta["budget"]}
+        mask = blocked_matrix(env_cfg.observation, env_cfg.action_set) if agent_cfg.mask_blocked else None
         net = QNetwork(env_cfg.observation.size, VecGridEnv.action_count(env_cfg.action_set),
-                       agent_cfg.hidden, agent_cfg.dueling)
+                       agent_cfg.hidden, agent_cfg.dueling, mask)
         # strict: a checkpoint missing a layer's weights (or holding foreign ones) is refused,
         # never exported half-initialised
-        net.load_state_dict(state["q"], strict=True)
+        net.load_state_dict(state["target" if agent_cfg.policy_net == "target" else "q"], strict=True)
     except KeyError as exc:
         raise UserInputError(f"{ckpt}: not a robot-stack checkpoint (missing key {exc})") from None
     except (TypeError, ValueError, AttributeError, RuntimeError) as exc:

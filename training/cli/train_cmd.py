@@ -48,7 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n-envs", type=int, default=None,
                         help="environments stepped together (default: the profile's, paper 1, ours 64)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                        help="override an agent field (ablations), e.g. --set shaping=False --set n_step=1")
+                        help="override an agent field (ablations), e.g. --set shaping=False --set n_step=1 "
+                             "--set mask_blocked=True --set policy_net=target (every field: "
+                             "docs/training.md, 'The agent')")
     parser.add_argument("--eval-episodes", type=int, default=200,
                         help="held-out episodes evaluated after export (0 = skip)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
