@@ -22,9 +22,15 @@ visit-count loop breaker (a diagnostic of memory outside the network; the runtim
 4. `maps-nogeo`: unseen random 20×20/50 maps, success ≥ 99 % and SPL ≥ 0.97.
    `maps-nogeo-coarse`: the same with the "coarse" 15 × 15 view added (it did not help there).
    `maps-nogeo-visits`: the same with the episode's visit counts in the window ("visits");
-   `maps-nogeo-visits-coarse`: visits and the coarse view together.
+   `maps-nogeo-visits-coarse`: visits and the coarse view together;
+   `maps-nogeo-visits-mask`: visits, and actions into a blocked cell of the window masked
+   (`--set mask_blocked=True`, training/networks.py);
+   `maps-nogeo-visits-mask-polyak`: the same, shipping the Polyak-averaged target network
+   (`--set policy_net=target`): the best of these, and the one that meets the target;
+   `maps-nogeo-visits-polyak`: the averaged network without the mask (an ablation).
 5. `moving-nogeo`: paper-env2 with 10 movers, success above the paper's IDQN (94.7 %); with the
-   "coarse" view, which helped among movers.
+   "coarse" view, which helped among movers. `moving-nogeo-mask-polyak`: with the mask (static
+   obstacles only) and the averaged network.
 
     .venv/bin/python bench/train_targets.py --only maps-nogeo --full-budget --eval-seed 12345
 """
@@ -73,17 +79,34 @@ SCENARIOS["maps-nogeo-visits"] = EnvConfig(
 SCENARIOS["maps-nogeo-visits-coarse"] = EnvConfig(
     map="random:20x20:50", mode="maps", reward="eq7", distance="euclidean",
     observation=ObservationSpec(features=("occupancy", "goal", "heading", "coarse", "visits")))
+# the same, with actions into a blocked cell of the window masked in the network (networks.py)
+SCENARIOS["maps-nogeo-visits-mask"] = SCENARIOS["maps-nogeo-visits"]
+# ... and the Polyak-averaged target network as the policy (`--set policy_net=target`)
+SCENARIOS["maps-nogeo-visits-mask-polyak"] = SCENARIOS["maps-nogeo-visits"]
+SCENARIOS["maps-nogeo-visits-polyak"] = SCENARIOS["maps-nogeo-visits"]  # ablation: no mask
 SCENARIOS["moving-nogeo"] = EnvConfig(map="paper-env2", moving=10, action_set="grid5",
                                       observation=NOGEO_MOVING, reward="eq7", distance="euclidean")
+SCENARIOS["moving-nogeo-mask-polyak"] = SCENARIOS["moving-nogeo"]
+AGENT: dict[str, dict[str, Any]] = {  # preset overrides
+    "maps-nogeo-visits-mask": {"mask_blocked": True},
+    "maps-nogeo-visits-mask-polyak": {"mask_blocked": True, "policy_net": "target"},
+    "maps-nogeo-visits-polyak": {"policy_net": "target"},
+    "moving-nogeo-mask-polyak": {"mask_blocked": True, "policy_net": "target"}}
 STOP_AT = {"env1": 0.995, "maps": 0.98, "moving": 0.97, "env1-local": 0.99, "maps-nogeo": 0.995,
            "maps-nogeo-coarse": 0.995, "maps-nogeo-visits": 0.995,
-           "maps-nogeo-visits-coarse": 0.995, "moving-nogeo": 0.98}
+           "maps-nogeo-visits-coarse": 0.995, "maps-nogeo-visits-mask": 0.995,
+           "maps-nogeo-visits-mask-polyak": 0.995, "maps-nogeo-visits-polyak": 0.995, "moving-nogeo": 0.98,
+           "moving-nogeo-mask-polyak": 0.98}
 # (success, SPL) that the held-out figures must reach; None: not checked
 TARGETS: dict[str, tuple[float, float | None]] = {
     "maps-nogeo": (0.99, 0.97), "maps-nogeo-coarse": (0.99, 0.97), "maps-nogeo-visits": (0.99, 0.97),
-    "maps-nogeo-visits-coarse": (0.99, 0.97), "moving-nogeo": (0.947, None)}
+    "maps-nogeo-visits-coarse": (0.99, 0.97), "maps-nogeo-visits-mask": (0.99, 0.97),
+    "maps-nogeo-visits-mask-polyak": (0.99, 0.97), "maps-nogeo-visits-polyak": (0.99, 0.97),
+    "moving-nogeo": (0.947, None), "moving-nogeo-mask-polyak": (0.947, None)}
 BUDGET_S = {"maps-nogeo": 120.0, "maps-nogeo-coarse": 120.0, "maps-nogeo-visits": 120.0,
-            "maps-nogeo-visits-coarse": 120.0, "moving-nogeo": 120.0}  # others 300 s
+            "maps-nogeo-visits-coarse": 120.0, "maps-nogeo-visits-mask": 120.0,
+            "maps-nogeo-visits-mask-polyak": 120.0, "maps-nogeo-visits-polyak": 120.0, "moving-nogeo": 120.0,
+            "moving-nogeo-mask-polyak": 120.0}  # others 300 s
 
 
 def _train_split_success(agent: Any, env_cfg: EnvConfig, episodes: int = 200) -> float:
@@ -126,14 +149,15 @@ def _loop_breaker_summary(run_dir: Path, env_cfg: EnvConfig, episodes: int, seed
 def run(name: str, budget_s: float, out: Path, seed: int, full_budget: bool = False,
         eval_seed: int = 2024) -> dict[str, Any]:
     env_cfg = SCENARIOS[name]
-    cfg = TrainConfig(algo="idqn", agent=get_preset("idqn"), env=env_cfg, seed=seed, time_budget_s=budget_s,
-                      log_every=400, progress=False)
+    cfg = TrainConfig(algo="idqn", agent=get_preset("idqn", **AGENT.get(name, {})), env=env_cfg, seed=seed,
+                      time_budget_s=budget_s, log_every=400, progress=False)
     t0 = time.perf_counter()
     res = train(cfg, on_log=None if full_budget
                 else lambda agent, st, w: _train_split_success(agent, env_cfg) >= STOP_AT[name])
     run_dir = out / name
     meta = config_to_json(cfg)
-    export_artifact(res.agent.q, sample_observations(cfg), run_dir, observation=env_cfg.observation.to_json(),
+    export_artifact(res.agent.policy, sample_observations(cfg), run_dir,
+                    observation=env_cfg.observation.to_json(),
                     action_set=VecGridEnv.action_table(env_cfg.action_set), env=env_cfg.to_json(),
                     algorithm={"name": "idqn", "seed": seed, "hyperparameters": meta["agent"]})
     ev = evaluate_policy(run_dir, env_cfg, 1000, seed=eval_seed)

@@ -1,8 +1,11 @@
-"""What a policy that sees only a window around the robot can reach at best: success and SPL of
-planners given the same view, on the held-out episodes `bench/train_targets.py` evaluates.
+"""How well an exact planner does with only the window a policy sees: success and SPL of planners
+given the same view, on the held-out episodes `bench/train_targets.py` evaluates.
 
 A learned policy with a W x W view (and `visits` memory) cannot know the static map beyond what
-it has seen; this bench measures the price of that alone, with no learning in the way:
+it has seen; this bench measures the price of that for a planner, with no learning in the way.
+It is a reference, not a bound: the planner takes every unseen cell as free, and a policy that
+has learned where dead ends tend to be on such maps can choose better (ours does: SPL 0.978-0.985
+against the 7 x 7 planner's 0.975, docs/training.md).
 
 - `window W, memory`: remembers every cell it has seen, plans the shortest path to the goal
   with unseen cells taken as free (optimism in the face of the unknown, the D* Lite idea) and
