@@ -57,9 +57,15 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(report))
     else:
         lo, hi = report["success_ci95"]
+
+        def fig(key: str, spec: str) -> str:  # a figure that has no value (no success) prints "–"
+            value = report.get(key)
+            return "–" if value is None else format(value, spec)
+
         print(f"{env_cfg.map} ({env_cfg.mode}, {env_cfg.moving} movers): {report['episodes']} episodes, "
               f"success {report['success_rate']:.3f} [{lo:.3f}, {hi:.3f}], collisions "
-              f"{report['collision_rate']:.3f}, SPL {report['spl']:.3f}, path {report['path_distance_m']} m, "
-              f"time {report['travel_time_s']} s, energy {report['energy']}, optimality gap "
-              f"{report['optimality_gap']}, decision {report['decision_us_p50']:.1f} µs")
+              f"{report['collision_rate']:.3f}, SPL {report['spl']:.3f}, "
+              f"path {fig('path_distance_m', '.2f')} m, time {fig('travel_time_s', '.1f')} s, "
+              f"energy {fig('energy', '.2f')}, optimality gap "
+              f"{fig('optimality_gap', '.3f')}, decision {report['decision_us_p50']:.1f} µs")
     return 0
