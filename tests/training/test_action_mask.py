@@ -73,6 +73,17 @@ def test_the_matrix_blocks_exactly_what_the_environment_blocks(action_set: str, 
     assert 0.2 < masked[:, 0].mean() < 0.8  # the maps are dense enough to test both ways
 
 
+def test_the_mask_reads_the_window_whatever_order_the_features_are_named_in() -> None:
+    spec = ObservationSpec(features=("position", "goal", "occupancy"), window=3)  # the paper profile's
+    occupied, xy, heading = _situations(300, seed=11)
+    obs = encode(spec, occupied, xy, xy, heading)
+    masked = obs @ blocked_matrix(spec, "grid4") >= 1.0
+    actions = get_action_set("grid4")
+    for a in range(actions.n):
+        _, _, blocked = step_cells(actions, occupied, xy, heading, np.full(len(xy), a))
+        assert np.array_equal(masked[:, a], blocked)
+
+
 def test_the_mask_refuses_what_it_cannot_read() -> None:
     with pytest.raises(UserInputError, match="moves relative to the heading"):
         blocked_matrix(SPEC, "diffdrive")
