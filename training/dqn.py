@@ -181,34 +181,26 @@ class DQNAgent:
             return np.asarray(self.policy(torch.from_numpy(obs)).numpy(), dtype=np.float32)
 
     def act(self, obs: NDArray[np.float32], explore: float, rng: np.random.Generator) -> NDArray[np.int64]:
-        """Actions for a batch of observations; `explore` is ε or σ_t (see `exploration`)."""
+        """Actions for a batch of observations; `explore` is ε or σ_t (see `exploration`). With
+        `mask_blocked` only the free actions count: the noise is scaled by their Q spread and a
+        random ε action is drawn among them (every state has one: its goal is reachable)."""
         q = self.q_values(obs)
         n = q.shape[0]
-        if self.blocked is not None:
-            return self._act_masked(obs, q, explore, rng)
+        free = None if self.blocked is None else (obs @ self.blocked) < 0.5
         if self.config.exploration == "gaussian":
-            spread = np.maximum(q.max(axis=1, keepdims=True) - q.min(axis=1, keepdims=True), 1e-3)
+            top = q if free is None else np.where(free, q, -np.inf)
+            bottom = q if free is None else np.where(free, q, np.inf)
+            spread = np.maximum(top.max(axis=1, keepdims=True) - bottom.min(axis=1, keepdims=True), 1e-3)
             noisy = q + explore * spread * rng.standard_normal(q.shape)
+            if free is not None:
+                noisy = np.where(free, noisy, -np.inf)
             return np.asarray(np.argmax(noisy, axis=1), dtype=np.int64)
         greedy = np.argmax(q, axis=1)
-        random = rng.integers(0, self.n_actions, size=n)
+        if free is None:
+            random = rng.integers(0, self.n_actions, size=n)
+        else:
+            random = np.argmax(np.where(free, rng.random(q.shape), -1.0), axis=1)
         return np.where(rng.random(n) < explore, random, greedy).astype(np.int64)
-
-    def _act_masked(self, obs: NDArray[np.float32], q: NDArray[np.float32], explore: float,
-                    rng: np.random.Generator) -> NDArray[np.int64]:
-        """`act` among the free actions only: the noise's Q spread is over them, and a random
-        ε action is drawn from them (every state has one: the goal is reachable from it)."""
-        assert self.blocked is not None
-        free = (obs @ self.blocked) < 0.5
-        if self.config.exploration == "gaussian":
-            qf = np.where(free, q, np.nan)
-            spread = np.maximum(np.nanmax(qf, axis=1, keepdims=True) - np.nanmin(qf, axis=1, keepdims=True),
-                                1e-3)
-            noise = explore * spread * rng.standard_normal(q.shape)
-            return np.asarray(np.argmax(np.where(free, q + noise, -np.inf), axis=1), dtype=np.int64)
-        greedy = np.argmax(q, axis=1)
-        random = np.argmax(np.where(free, rng.random(q.shape), -1.0), axis=1)
-        return np.asarray(np.where(rng.random(len(q)) < explore, random, greedy), dtype=np.int64)
 
     def exploration_value(self, episodes: int) -> float:
         c = self.config
