@@ -29,7 +29,7 @@ from robot_stack.navigation.actions import get_action_set, step_cells
 from robot_stack.navigation.observation import ObservationSpec, encode
 from training.dqn import DQNAgent, DQNConfig
 from training.evaluate import OnnxPolicy
-from training.export import export_artifact, export_onnx, onnx_session
+from training.export import export_artifact, onnx_session
 from training.networks import MASKED_Q, QNetwork, blocked_matrix
 from training.trainer import TrainConfig, train
 from training.vec_env import EnvConfig, StepResult, VecGridEnv
@@ -37,14 +37,7 @@ from training.vec_env import EnvConfig, StepResult, VecGridEnv
 SPEC = ObservationSpec(features=("occupancy", "goal", "heading", "visits"), window=7)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _warm_onnxruntime(tmp_path_factory: pytest.TempPathFactory) -> None:
-    """onnxruntime opens a process-wide usage database with its first session and keeps it
-    open: open it before the per-test leak check looks."""
-    folder = tmp_path_factory.mktemp("warm")
-    obs = np.zeros((4, 3), dtype=np.float32)
-    export_onnx(QNetwork(3, 2, (4,)), 3, folder / "warm.onnx")
-    onnx_session(folder / "warm.onnx").run(None, {"obs": obs})
+pytestmark = pytest.mark.usefixtures("warm_singletons")  # tests/training/conftest.py
 
 
 def _situations(n: int, seed: int, size: int = 9, density: float = 0.35

@@ -16,10 +16,9 @@ import torch
 from robot_stack.errors import UserInputError
 from robot_stack.navigation.observation import ObservationSpec
 from training.dqn import DQNAgent, DQNConfig
-from training.export import export_onnx, onnx_session
+from training.export import onnx_session
 from training.networks import QNetwork
 from training.pipeline import train_and_export
-from training.plots import training_curve
 from training.target import TargetSpec, held_out_success
 from training.trainer import TrainConfig
 from training.vec_env import EnvConfig, VecGridEnv
@@ -29,14 +28,7 @@ ENV = EnvConfig(map="random:8x8:8", mode="maps", max_steps=30, distance="euclide
 POLYAK = {"target_update": "polyak", "tau": 0.05, "hidden": (16,), "learning_starts": 32, "batch_size": 16}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _warm_up(tmp_path_factory: pytest.TempPathFactory) -> None:
-    """onnxruntime (its usage database) and matplotlib (its font) keep a file open from their
-    first use on: use them once before the per-test leak check looks."""
-    folder = tmp_path_factory.mktemp("warm")
-    export_onnx(QNetwork(3, 2, (4,)), 3, folder / "warm.onnx")
-    onnx_session(folder / "warm.onnx").run(None, {"obs": np.zeros((1, 3), dtype=np.float32)})
-    training_curve(np.zeros(3, dtype=np.float32), folder / "c.png", "warm-up")
+pytestmark = pytest.mark.usefixtures("warm_singletons")  # tests/training/conftest.py
 
 
 def test_policy_net_is_validated() -> None:

@@ -21,7 +21,6 @@ from training.cli.train_cmd import target_line
 from training.dqn import DQNAgent
 from training.evaluate import run_episodes
 from training.pipeline import train_and_export
-from training.plots import training_curve
 from training.presets import get_preset
 from training.target import (
     HeldOutEpisodes,
@@ -49,11 +48,7 @@ def _tiny_cfg(steps: int, log_every: int = 200) -> TrainConfig:
                        log_every=log_every, progress=False)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _warm_matplotlib(tmp_path_factory: pytest.TempPathFactory) -> None:
-    # matplotlib keeps the font it first draws with open for the process: draw once up front so
-    # the leak check of the runs that write training_curve.png does not count it.
-    training_curve(np.zeros(3, dtype=np.float32), tmp_path_factory.mktemp("warm") / "c.png", "warm-up")
+pytestmark = pytest.mark.usefixtures("warm_singletons")  # tests/training/conftest.py
 
 
 # -- the interval ---------------------------------------------------------------------------------
