@@ -79,34 +79,32 @@ SCENARIOS["maps-nogeo-visits"] = EnvConfig(
 SCENARIOS["maps-nogeo-visits-coarse"] = EnvConfig(
     map="random:20x20:50", mode="maps", reward="eq7", distance="euclidean",
     observation=ObservationSpec(features=("occupancy", "goal", "heading", "coarse", "visits")))
-# the same, with actions into a blocked cell of the window masked in the network (networks.py)
-SCENARIOS["maps-nogeo-visits-mask"] = SCENARIOS["maps-nogeo-visits"]
-# ... and the Polyak-averaged target network as the policy (`--set policy_net=target`)
-SCENARIOS["maps-nogeo-visits-mask-polyak"] = SCENARIOS["maps-nogeo-visits"]
-SCENARIOS["maps-nogeo-visits-polyak"] = SCENARIOS["maps-nogeo-visits"]  # ablation: no mask
 SCENARIOS["moving-nogeo"] = EnvConfig(map="paper-env2", moving=10, action_set="grid5",
                                       observation=NOGEO_MOVING, reward="eq7", distance="euclidean")
-SCENARIOS["moving-nogeo-mask-polyak"] = SCENARIOS["moving-nogeo"]
-AGENT: dict[str, dict[str, Any]] = {  # preset overrides
-    "maps-nogeo-visits-mask": {"mask_blocked": True},
-    "maps-nogeo-visits-mask-polyak": {"mask_blocked": True, "policy_net": "target"},
-    "maps-nogeo-visits-polyak": {"policy_net": "target"},
-    "moving-nogeo-mask-polyak": {"mask_blocked": True, "policy_net": "target"}}
 STOP_AT = {"env1": 0.995, "maps": 0.98, "moving": 0.97, "env1-local": 0.99, "maps-nogeo": 0.995,
            "maps-nogeo-coarse": 0.995, "maps-nogeo-visits": 0.995,
-           "maps-nogeo-visits-coarse": 0.995, "maps-nogeo-visits-mask": 0.995,
-           "maps-nogeo-visits-mask-polyak": 0.995, "maps-nogeo-visits-polyak": 0.995, "moving-nogeo": 0.98,
-           "moving-nogeo-mask-polyak": 0.98}
+           "maps-nogeo-visits-coarse": 0.995, "moving-nogeo": 0.98}
 # (success, SPL) that the held-out figures must reach; None: not checked
 TARGETS: dict[str, tuple[float, float | None]] = {
     "maps-nogeo": (0.99, 0.97), "maps-nogeo-coarse": (0.99, 0.97), "maps-nogeo-visits": (0.99, 0.97),
-    "maps-nogeo-visits-coarse": (0.99, 0.97), "maps-nogeo-visits-mask": (0.99, 0.97),
-    "maps-nogeo-visits-mask-polyak": (0.99, 0.97), "maps-nogeo-visits-polyak": (0.99, 0.97),
-    "moving-nogeo": (0.947, None), "moving-nogeo-mask-polyak": (0.947, None)}
+    "maps-nogeo-visits-coarse": (0.99, 0.97), "moving-nogeo": (0.947, None)}
 BUDGET_S = {"maps-nogeo": 120.0, "maps-nogeo-coarse": 120.0, "maps-nogeo-visits": 120.0,
-            "maps-nogeo-visits-coarse": 120.0, "maps-nogeo-visits-mask": 120.0,
-            "maps-nogeo-visits-mask-polyak": 120.0, "maps-nogeo-visits-polyak": 120.0, "moving-nogeo": 120.0,
-            "moving-nogeo-mask-polyak": 120.0}  # others 300 s
+            "maps-nogeo-visits-coarse": 120.0, "moving-nogeo": 120.0}  # others 300 s
+# Variants: a scenario's task, stop rule, target and budget, with preset fields set on top.
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    # actions into a blocked cell of the window masked in the network (networks.py)
+    "maps-nogeo-visits-mask": ("maps-nogeo-visits", {"mask_blocked": True}),
+    # ... and the Polyak-averaged target network as the policy (`--set policy_net=target`)
+    "maps-nogeo-visits-mask-polyak": ("maps-nogeo-visits", {"mask_blocked": True, "policy_net": "target"}),
+    "maps-nogeo-visits-polyak": ("maps-nogeo-visits", {"policy_net": "target"}),  # ablation: no mask
+    "moving-nogeo-mask-polyak": ("moving-nogeo", {"mask_blocked": True, "policy_net": "target"})}
+AGENT: dict[str, dict[str, Any]] = {}  # preset overrides per scenario
+for _name, (_base, _fields) in VARIANTS.items():
+    SCENARIOS[_name], STOP_AT[_name], AGENT[_name] = SCENARIOS[_base], STOP_AT[_base], _fields
+    if _base in TARGETS:
+        TARGETS[_name] = TARGETS[_base]
+    if _base in BUDGET_S:
+        BUDGET_S[_name] = BUDGET_S[_base]
 
 
 def _train_split_success(agent: Any, env_cfg: EnvConfig, episodes: int = 200) -> float:
