@@ -429,6 +429,12 @@ MUTANTS: tuple[Mutant, ...] = (
     m("sum_tree_stops_below_the_root", "training/replay.py",
       "        while pos.size and pos[0] > 1:", "        while pos.size and pos[0] > 3:  # MUTANT",
       ("tests/training/test_replay.py",), "PER's total priority is not refreshed after an update"),
+    m("subnormals_left_flushed", "training/trainer.py",
+      "    finally:\n        torch.set_flush_denormal(False)", "    finally:\n        pass  # MUTANT",
+      ("tests/training/test_learning.py",), "train leaves the process flushing subnormals to zero"),
+    m("subnormals_never_flushed", "training/trainer.py",
+      "    torch.set_flush_denormal(True)\n", "",
+      ("tests/training/test_learning.py",), "training pays the CPU's slow path for Adam's tiny moments"),
     # --- the loop's CPU: pinned, and kept out of deep idle states (issue 12) --------------------
     m("loop_not_pinned", APP,
       "            with (frozen_heap(), pinned_cpu(lc.cpu), realtime_loop(loop.clock),",

@@ -158,8 +158,9 @@ class DQNAgent:
         self.target = copy.deepcopy(self.q)
         for p in self.target.parameters():
             p.requires_grad_(False)
-        # foreach: one kernel per step for all tensors; the same arithmetic, bit for bit, as the default
-        self.optimizer = torch.optim.Adam(self.q.parameters(), lr=config.lr, foreach=True)
+        # fused: one kernel for the whole step; on this CPU 2.3x faster than foreach (171 vs 397 us for
+        # the paper's 348-348 net; bench/train_speed.py), the same update up to float rounding
+        self.optimizer = torch.optim.Adam(self.q.parameters(), lr=config.lr, fused=True)
         self.reward_var = 0.0  # EMA of the normalised minibatch reward variance (Eq. 5)
         self.updates = 0
         self.episodes = 0  # finished episodes reported by the trainer (the "episodes" target sync)

@@ -70,7 +70,20 @@ def train(cfg: TrainConfig, out_dir: Path | None = None,
 
     on_log(agent, env_steps, wall_s) is called at each log interval (benchmarks evaluate there);
     its own run time is excluded from wall_s and the time budget, and returning True stops.
+
+    Subnormal floats are flushed to zero while it runs (restored after): Adam's second moments
+    of near-zero gradients fall into them, and the CPU's slow path for subnormals made a step
+    of the paper profile ~15 % slower (bench/train_speed.py). No learned value lives there.
     """
+    torch.set_flush_denormal(True)
+    try:
+        return _train(cfg, out_dir, on_log)
+    finally:
+        torch.set_flush_denormal(False)
+
+
+def _train(cfg: TrainConfig, out_dir: Path | None,
+           on_log: Callable[[DQNAgent, int, float], bool] | None) -> TrainResult:
     # -- seeding (CleanRL style: everything up front) -------------------------------------
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(1)

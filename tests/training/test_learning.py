@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+import torch
 
 from robot_stack.navigation.observation import ObservationSpec
 from training.evaluate import greedy_success
@@ -35,3 +36,33 @@ def test_idqn_reaches_the_paper_env1_target() -> None:
     env = EnvConfig(map="paper-env1")
     res = train(TrainConfig(algo="idqn", agent=get_preset("idqn"), env=env, steps=300_000, progress=False))
     assert _greedy_success(res.agent, env, 1000) >= 0.99
+
+
+def _subnormal_survives() -> bool:
+    # 1e-39 is below float32's smallest normal (1.18e-38): flushed to zero while the flag is on
+    return bool((torch.tensor(1e-39, dtype=torch.float32) * 1.0).item() != 0.0)
+
+
+def test_training_flushes_subnormals_and_restores_the_flag_even_when_it_fails() -> None:
+    env = EnvConfig(map="random:6x6:4", mode="known", max_steps=40,
+                    observation=ObservationSpec(features=("occupancy", "goal"), window=3))
+    cfg = TrainConfig(algo="dqn", agent=get_preset("dqn", hidden=(16, 16), learning_starts=64), env=env,
+                      n_envs=4, steps=3_000, log_every=500, progress=False)
+    seen: list[bool] = []
+
+    def probe(agent: object, steps: int, wall_s: float) -> bool:
+        seen.append(_subnormal_survives())
+        return False
+
+    assert _subnormal_survives()
+    train(cfg, on_log=probe)
+    assert seen
+    assert not any(seen)  # flushed during training (Adam's tiny second moments: fast path)
+    assert _subnormal_survives()  # and restored for whatever the process does next
+
+    def fail(agent: object, steps: int, wall_s: float) -> bool:
+        raise RuntimeError("boom")
+
+    with pytest.raises(RuntimeError, match="boom"):
+        train(cfg, on_log=fail)
+    assert _subnormal_survives()
