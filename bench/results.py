@@ -6,12 +6,14 @@ its own folder under --work (resumable: a rerun trains only what is missing), th
 report and its figures into docs/results/<profile>/ and writes docs/results/README.md: the
 side-by-side tables, what each run cost, and where we fall short of the paper.
 
-The paper profile's 1,600 one-environment episodes cost about 5 minutes a run on one core of
-this 2-core machine (100 runs: more than 4 hours with 2 workers), so its runs are capped at
---paper-cap-s of training each; every row says how many episodes a run got through.
+The paper profile's 1,600 one-environment episodes cost 2-10 minutes a run on one core of this
+2-core machine (100 runs: hours with 2 workers), so its runs train --paper-episodes of them
+(default 400; ε is then 0.13, the paper's decay of 0.005 an episode) and check the target every
+2,000 steps (~90 episodes): an episode budget gives the same runs on any machine, where a
+wall-clock cap (--paper-cap-s, off by default) gives a faster machine more episodes.
 
     make results                      # = .venv/bin/python bench/results.py
-    .venv/bin/python bench/results.py --paper-cap-s 0    # the paper's whole 1,600 episodes
+    .venv/bin/python bench/results.py --paper-episodes 1600    # the paper's whole budget
 """
 
 from __future__ import annotations
@@ -34,11 +36,17 @@ ROOT = Path(__file__).resolve().parent.parent
 ENVS, MOVING, TARGET = "paper-env1,paper-env2", "0,10", 0.9
 
 
-def compare_argv(profile: str, out: Path, seeds: int, workers: int, paper_cap_s: float) -> list[str]:
+PAPER_EPISODES, PAPER_CHECK_EVERY = 400, 2_000
+
+
+def compare_argv(profile: str, out: Path, seeds: int, workers: int, paper_cap_s: float,
+                 paper_episodes: int = PAPER_EPISODES) -> list[str]:
     argv = ["compare", "--profile", profile, "--env", ENVS, "--moving", MOVING, "--seeds", str(seeds),
             "--target-success", str(TARGET), "--workers", str(workers), "--out", str(out)]
-    if profile == "paper" and paper_cap_s > 0:
-        argv += ["--max-wall-s", str(paper_cap_s)]
+    if profile == "paper":
+        argv += ["--episodes", str(paper_episodes), "--target-every", str(PAPER_CHECK_EVERY)]
+        if paper_cap_s > 0:
+            argv += ["--max-wall-s", str(paper_cap_s)]
     return argv
 
 
@@ -63,7 +71,7 @@ def _cost(folder: Path) -> dict[str, float]:
 
 
 def summary_md(reports: dict[str, dict[str, Any]], costs: dict[str, dict[str, float]], meta: dict[str, str],
-               paper_cap_s: float) -> str:
+               paper_cap_s: float, paper_episodes: int = PAPER_EPISODES) -> str:
     t7 = {p: _by(r["table7"]) for p, r in reports.items()}
     t6 = {p: _by(r["table6"]) for p, r in reports.items()}
     keys = sorted(set(t7["ours"]) | set(t7["paper"]), key=lambda k: (k[0], k[1], _ORDER.get(k[2], 99)))
@@ -75,12 +83,16 @@ def summary_md(reports: dict[str, dict[str, Any]], costs: dict[str, dict[str, fl
           "its configuration).", "",
           "Both profiles, both maps, static and among 10 movers, every method, 5 training seeds; each "
           f"learner trained until greedy success on held-out episodes had a Wilson 95 % lower bound of "
-          f"{TARGET} (checked every 20,000 steps on 200 episodes) or its budget ran out, then evaluated from "
+          f"{TARGET} (checked on 200 episodes every 20,000 steps, the paper profile's every "
+          f"{PAPER_CHECK_EVERY:,}) or its budget ran out, then evaluated from "
           "its exported ONNX file on 300 held-out episodes per seed. Cells: IQM across seeds [95 % "
           "bootstrap interval]. The profiles are defined in [docs/training.md](../training.md#profiles).",
           ""]
-    cap = (f"the paper's 1,600 episodes capped at {paper_cap_s:g} s of training a run" if paper_cap_s > 0
-           else "the paper's 1,600 episodes")
+    cap = ("the paper's 1,600 episodes" if paper_episodes >= 1600 else
+           f"{paper_episodes:,} of the paper's 1,600 episodes (ε then "
+           f"{max(0.01, 0.995 ** paper_episodes):.2f})")
+    if paper_cap_s > 0:
+        cap += f", capped at {paper_cap_s:g} s of training a run"
     md += [f"- **paper** profile: {cap}; the paper's observation (cell, goal, 3 × 3 obstacles), grid4, "
            "Table 2 reward, FC 348-348, one environment.",
            "- **ours**: geodesic hints, Eq. 7, 64 environments, 60 s a run.", "",
@@ -117,14 +129,17 @@ def summary_md(reports: dict[str, dict[str, Any]], costs: dict[str, dict[str, fl
         md += [f"- {k[2]} on {k[0]}, {k[1]} movers: "
                f"{_fmt(t7['paper'][k]['success_pct'])} % against the paper's "
                f"{t7['paper'][k]['paper']['success_pct']:g} %" for k in short]
-        md += ["", "Read with the cap above: the paper trained 1,600 episodes; these rows show what "
-               "its setup reaches in the episodes this machine gave it (Table 6's episodes column)."]
+        md += ["", "Read with the budget above: the paper trained 1,600 episodes; these rows show what "
+               "its setup reaches in the episodes given here (Table 6's episodes column)."]
     else:
         md.append("Nowhere: every row with a paper figure is within or beyond it.")
     md += ["", "## What it cost", "", "| profile | runs | wall (min) | summed run time (min) |",
            "|---|---|---|---|"]
     for name, c in costs.items():
         md.append(f"| {name} | {c['runs']:.0f} | {c['span_s'] / 60:.1f} | {c['run_s'] / 60:.1f} |")
+    md.append(f"| both | {sum(c['runs'] for c in costs.values()):.0f} "
+              f"| {sum(c['span_s'] for c in costs.values()) / 60:.1f} "
+              f"| {sum(c['run_s'] for c in costs.values()) / 60:.1f} |")
     md += ["", "Wall: from the first run's start to the last run's end, with 2 workers on 2 cores.", "",
            "## Reports and figures", ""]
     for name in reports:
@@ -146,15 +161,20 @@ def main() -> int:
     p.add_argument("--docs", type=Path, default=ROOT / "docs" / "results", help="where the report goes")
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
-    p.add_argument("--paper-cap-s", type=float, default=45.0,
-                   help="training wall seconds per paper-profile run (0: the whole 1,600 episodes)")
+    p.add_argument("--paper-episodes", type=int, default=PAPER_EPISODES,
+                   help=f"training episodes per paper-profile run (default {PAPER_EPISODES}; the paper's "
+                        "whole budget is 1600)")
+    p.add_argument("--paper-cap-s", type=float, default=0.0,
+                   help="also cap each paper-profile run at this many seconds of training (0: no cap)")
     args = p.parse_args()
+    if args.paper_episodes < 1 or args.seeds < 1 or args.workers < 1 or not args.paper_cap_s >= 0:
+        p.error("--paper-episodes, --seeds and --workers must be >= 1, --paper-cap-s >= 0")
     reports, costs = {}, {}
     t0 = time.perf_counter()
     for profile in ("paper", "ours"):
         out = (args.work / profile).absolute()
         shown = out.relative_to(ROOT) if out.is_relative_to(ROOT) else out  # the reports name this
-        argv = compare_argv(profile, shown, args.seeds, args.workers, args.paper_cap_s)
+        argv = compare_argv(profile, shown, args.seeds, args.workers, args.paper_cap_s, args.paper_episodes)
         print(f"results: robot-stack {' '.join(argv)}", file=sys.stderr, flush=True)
         r = subprocess.run([sys.executable, "-m", "robot_stack", *argv], check=False, cwd=ROOT)
         if r.returncode != 0:
@@ -176,11 +196,14 @@ def main() -> int:
     cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                 if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() \
         else platform.processor()
-    command = "make results" if args.paper_cap_s == 45.0 and args.seeds == 5 else \
-        f".venv/bin/python bench/results.py --seeds {args.seeds} --paper-cap-s {args.paper_cap_s:g}"
+    default = args.paper_cap_s == 0 and args.seeds == 5 and args.paper_episodes == PAPER_EPISODES
+    command = "make results" if default else (
+        f".venv/bin/python bench/results.py --seeds {args.seeds} --paper-episodes {args.paper_episodes}"
+        + (f" --paper-cap-s {args.paper_cap_s:g}" if args.paper_cap_s > 0 else ""))
     meta = {"command": command, "commit": commit, "date": dt.date.today().isoformat(),
             "machine": f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"}
-    (args.docs / "README.md").write_text(summary_md(reports, costs, meta, args.paper_cap_s))
+    md = summary_md(reports, costs, meta, args.paper_cap_s, args.paper_episodes)
+    (args.docs / "README.md").write_text(md)
     print(f"results: wrote {args.docs / 'README.md'} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     return 0
 
