@@ -14,6 +14,7 @@ decision_us_p50 (one observation encoded and one inference, batch 1).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from collections.abc import Callable, Iterator
@@ -26,8 +27,14 @@ from numpy.typing import NDArray
 
 from robot_stack.artifact import Manifest
 from robot_stack.errors import UserInputError
-from robot_stack.navigation.grid import GridMap
-from robot_stack.navigation.metrics import ObjectiveWeights, score_trajectory, spl, wilson_interval
+from robot_stack.navigation.grid import Cell, GridMap
+from robot_stack.navigation.metrics import (
+    Objectives,
+    ObjectiveWeights,
+    score_trajectory,
+    spl,
+    wilson_interval,
+)
 from robot_stack.navigation.observation import encode
 from robot_stack.navigation.planners import lattice_plan
 from robot_stack.navigation.trajectory import cells_to_trajectory
@@ -36,6 +43,29 @@ from training.vec_env import EnvConfig, StepResult, VecGridEnv
 # decide(env, obs) -> actions for every env copy; the env exposes the true state for planners.
 Decide = Callable[[VecGridEnv, NDArray[np.float32]], NDArray[np.int64]]
 MAX_GAP_EPISODES = 300  # lattice optimum computed for at most this many successes (it is slow)
+LATTICE_MEMO_SIZE = 20_000  # optima kept per process (~100 bytes each)
+_lattice_memo: dict[tuple[Any, ...], Objectives | None] = {}
+
+
+def lattice_optimum(grid: GridMap, start: Cell, goal: Cell, start_heading_rad: float) -> Objectives | None:
+    """The heading-lattice optimum's objectives (None: unreachable), memoised in this process.
+
+    Every method of a compare scenario and seed is evaluated on the same held-out episodes, and
+    a sweep's worker processes live for the whole sweep, so a worker plans each (map, start,
+    heading, goal) once instead of once per method: ~8 ms a plan on a 20 × 20 map, ~2.4 s per
+    evaluation of 300 successes. The key holds the map's own cells (a digest of its occupancy),
+    so two maps with the same endpoints never share an entry."""
+    occ = grid.occupied
+    key = (occ.shape, hashlib.blake2b(occ.tobytes(), digest_size=16).digest(), grid.cell_size_m,
+           (int(start[0]), int(start[1])), (int(goal[0]), int(goal[1])), float(start_heading_rad))
+    if key in _lattice_memo:
+        return _lattice_memo[key]
+    best = lattice_plan(grid, start, goal, start_heading_rad=start_heading_rad)
+    found = best.objectives if best.found else None
+    if len(_lattice_memo) >= LATTICE_MEMO_SIZE:
+        del _lattice_memo[next(iter(_lattice_memo))]  # the oldest
+    _lattice_memo[key] = found
+    return found
 
 
 class OnnxPolicy:
@@ -190,9 +220,9 @@ def summarise(ep: Episodes, max_gap_episodes: int = MAX_GAP_EPISODES) -> dict[st
         tt.append(obj.time_s)
         energy.append(obj.energy)
         if len(gaps) < max_gap_episodes:
-            best = lattice_plan(grid, path[0], path[-1], start_heading_rad=yaw)
-            if best.found and best.objectives is not None:
-                opt = weights.cost(best.objectives)
+            best = lattice_optimum(grid, path[0], path[-1], yaw)
+            if best is not None:
+                opt = weights.cost(best)
                 gaps.append((weights.cost(obj) - opt) / opt if opt > 0 else 0.0)
 
     def mean(v: list[float]) -> float | None:
