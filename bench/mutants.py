@@ -443,6 +443,10 @@ MUTANTS: tuple[Mutant, ...] = (
       "           (int(start[0]), int(start[1])), (int(goal[0]), int(goal[1])), float(start_heading_rad))",
       "           (int(start[0]), int(start[1])), (int(goal[0]), int(goal[1])))  # MUTANT",
       ("tests/training/test_evaluate_memo.py",), "the optimum of another start heading (no first turn)"),
+    m("interrupted_train_loses_weights", "training/trainer.py",
+      "            path = out_dir / \"checkpoint.pt\"\n            save_checkpoint(agent, cfg, path)",
+      "            pass  # MUTANT",
+      ("tests/training/test_cli.py",), "Ctrl-C before the first 60 s checkpoint loses every trained weight"),
     # --- the loop's CPU: pinned, and kept out of deep idle states (issue 12) --------------------
     m("loop_not_pinned", APP,
       "            with (frozen_heap(), pinned_cpu(lc.cpu), realtime_loop(loop.clock),",

@@ -64,6 +64,15 @@ class TrainResult:
     stages: dict[str, dict[str, float | int]] = field(default_factory=dict)  # Table 4 (training/stages.py)
 
 
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGINT) during `train`: the weights so far were saved to `checkpoint` (None
+    without an out_dir) after `env_steps` steps and `episodes` episodes."""
+
+    def __init__(self, env_steps: int, episodes: int, checkpoint: Path | None) -> None:
+        super().__init__(f"training interrupted after {env_steps} env steps")
+        self.env_steps, self.episodes, self.checkpoint = env_steps, episodes, checkpoint
+
+
 def train(cfg: TrainConfig, out_dir: Path | None = None,
           on_log: Callable[[DQNAgent, int, float], bool] | None = None) -> TrainResult:
     """Train one agent; writes metrics.jsonl and checkpoint.pt into out_dir if given.
@@ -189,6 +198,18 @@ def _train(cfg: TrainConfig, out_dir: Path | None,
         history.append(rec)
         if metrics:
             metrics.write(json.dumps(rec) + "\n")
+    except KeyboardInterrupt:
+        # Keep what was learned: the weights as they are now (not the last periodic checkpoint,
+        # up to checkpoint_every_s old, or nothing before the first) and the curve's last line.
+        wall_now = time.perf_counter() - t0 - paused
+        if metrics:
+            rec = _record(env_steps, rewards, success, wall_now, explore, stats_loss, agent)
+            metrics.write(json.dumps({**rec, "interrupted": True}) + "\n")
+        path = None
+        if out_dir:
+            path = out_dir / "checkpoint.pt"
+            save_checkpoint(agent, cfg, path)
+        raise TrainingInterrupted(env_steps, len(rewards), path) from None
     finally:
         if bar is not None:
             bar.close()

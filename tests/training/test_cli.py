@@ -97,3 +97,46 @@ def test_corrupt_manifest_is_one_line_and_exit_2(trained: Path, tmp_path: Path) 
     assert r.stderr.count("\n") == 1
     assert "manifest.json: line" in r.stderr
     assert "not valid JSON" in r.stderr
+
+
+def test_ctrl_c_during_train_keeps_the_weights_so_far_and_says_how_to_use_them(tmp_path: Path) -> None:
+    # Long before the first periodic checkpoint (every 60 s): the weights of the moment are saved.
+    import signal
+    import time
+
+    import torch
+
+    out = tmp_path / "run"
+    env = {**os.environ, "PYTHONWARNINGS": "ignore"}
+    proc = subprocess.Popen([*ROBOT_STACK, "train", "--algo", "dqn", "--env", "random:8x8:6", "--mode",
+                             "known", "--time-budget-s", "600", "--out", str(out), "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 120
+        metrics = out / "metrics.jsonl"
+        while not (metrics.exists() and metrics.read_text().count("\n") >= 2):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "training did not log"
+            time.sleep(0.05)
+        assert not (out / "checkpoint.pt").exists()  # nothing saved yet
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err  # one line, no traceback
+    assert "train interrupted after" in lines[0]
+    assert f"{out / 'checkpoint.pt'}" in lines[0]
+    assert "robot-stack export --checkpoint" in lines[0]
+    records = [json.loads(line) for line in metrics.read_text().splitlines()]
+    assert records[-1]["interrupted"] is True
+    assert records[-1]["env_steps"] >= records[-2]["env_steps"] > 0
+    state = torch.load(out / "checkpoint.pt", weights_only=True)
+    assert state["updates"] >= records[-2]["updates"] > 0  # the weights of the moment, trained
+    r = _run("export", "--checkpoint", str(out / "checkpoint.pt"), "--out", str(tmp_path / "policy"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "policy" / "policy.onnx").is_file()

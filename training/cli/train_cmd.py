@@ -93,13 +93,21 @@ def run(args: argparse.Namespace) -> int:
         args.time_budget_s = min(args.time_budget_s or args.max_wall_s, args.max_wall_s)
 
     from training.pipeline import train_and_export
-    from training.trainer import TrainConfig
+    from training.trainer import TrainConfig, TrainingInterrupted
 
     cfg = TrainConfig(algo=args.algo, agent=agent_cfg, env=env_cfg, profile=profile.name, seed=args.seed,
                       n_envs=args.n_envs,
                       episodes=args.episodes, steps=args.steps, time_budget_s=args.time_budget_s,
                       progress=not args.no_progress)
-    summary = train_and_export(cfg, out, eval_episodes=args.eval_episodes, target=target)
+    try:
+        summary = train_and_export(cfg, out, eval_episodes=args.eval_episodes, target=target)
+    except TrainingInterrupted as stop:
+        print(f"robot-stack: train interrupted after {stop.env_steps:,} env steps ({stop.episodes:,} "
+              f"episodes): the weights so far are in {stop.checkpoint}, the curve in "
+              f"{out / 'metrics.jsonl'}; "
+              f"`robot-stack export --checkpoint {stop.checkpoint} --out DIR` makes a policy of them",
+              file=sys.stderr)
+        return 130
     if args.json:
         print(json.dumps(summary))
     else:
