@@ -200,7 +200,8 @@ def fmt(cell: dict[str, Any] | None, digits: int = 3) -> str:
     """'iqm [lo, hi]' or '–'."""
     if cell is None:
         return "–"
-    v, (lo, hi) = cell["iqm"], cell["ci95"]
+    # float rounding around zero prints as 0, not -5.35e-18 (a planner's gap to its own optimum)
+    v, lo, hi = (0.0 if abs(x) < 1e-12 else x for x in (cell["iqm"], *cell["ci95"]))
 
     def one(x: float) -> str:
         return f"{x:,.0f}" if abs(x) >= 10 ** digits else f"{x:.{digits}g}"

@@ -78,3 +78,18 @@ def test_the_memo_is_bounded(counted: list[int], monkeypatch: pytest.MonkeyPatch
         for y in range(4):
             lattice_optimum(free, (0, 0), (x, y), 0.0)
     assert len(evaluate._lattice_memo) == 3
+
+
+def test_the_lattice_planners_own_gap_is_exactly_zero_and_rounding_prints_as_zero() -> None:
+    from training.paper_tables import fmt
+    from training.report import _fmt
+
+    env = EnvConfig(map="paper-env1", mode="known")  # 4 of these 60 rescore 1e-16 off the optimum
+    policy = PlannerPolicy("lattice", env.connectivity)
+    ep, _ = run_episodes(env, policy, 60, seed=3, on_start=policy.on_start)
+    assert ep.success.all()
+    assert summarise(ep)["optimality_gap"] == 0.0  # not -5.9e-18 from summing the same cost two ways
+    noise = {"iqm": -5.35e-18, "ci95": [-9.65e-18, -2.16e-18]}
+    assert fmt(noise) == "0"
+    assert _fmt({"iqm": {"gap": -5.35e-18}, "ci95": {"gap": [-9.65e-18, -2.16e-18]}}, "gap") == "0"
+    assert fmt({"iqm": 0.047, "ci95": [0.04, 0.05]}) == "0.047 [0.04, 0.05]"  # real values untouched
