@@ -9,8 +9,9 @@ side-by-side tables, what each run cost, and where we fall short of the paper.
 The paper profile's 1,600 one-environment episodes cost 2-10 minutes a run on one core of this
 2-core machine (100 runs: hours with 2 workers), so its runs train --paper-episodes of them
 (default 400; ε is then 0.13, the paper's decay of 0.005 an episode) and check the target every
-2,000 steps (~90 episodes): an episode budget gives the same runs on any machine, where a
-wall-clock cap (--paper-cap-s, off by default) gives a faster machine more episodes.
+2,000 steps (~90 episodes): with an episode budget what a run trains does not depend on the
+machine's speed, where a wall-clock cap (--paper-cap-s, off by default) gives a faster machine
+more episodes.
 
     make results                      # = .venv/bin/python bench/results.py
     .venv/bin/python bench/results.py --paper-episodes 1600    # the paper's whole budget
