@@ -444,7 +444,7 @@ MUTANTS: tuple[Mutant, ...] = (
       "           (int(start[0]), int(start[1])), (int(goal[0]), int(goal[1])))  # MUTANT",
       ("tests/training/test_evaluate_memo.py",), "the optimum of another start heading (no first turn)"),
     m("gap_rounding_kept", "training/evaluate.py",
-      "                gaps.append(gap if abs(gap) > ROUNDING else 0.0)",
+      "                gaps.append(rounded(gap))  # the optimum's own path: 0, not 1e-17",
       "                gaps.append(gap)  # MUTANT",
       ("tests/training/test_evaluate_memo.py",), "the lattice optimum's own gap reported as -5e-18"),
     m("interrupted_train_loses_weights", "training/trainer.py",

@@ -38,12 +38,12 @@ from robot_stack.navigation.metrics import (
 from robot_stack.navigation.observation import encode
 from robot_stack.navigation.planners import lattice_plan
 from robot_stack.navigation.trajectory import cells_to_trajectory
+from training.report import rounded
 from training.vec_env import EnvConfig, StepResult, VecGridEnv
 
 # decide(env, obs) -> actions for every env copy; the env exposes the true state for planners.
 Decide = Callable[[VecGridEnv, NDArray[np.float32]], NDArray[np.int64]]
 MAX_GAP_EPISODES = 300  # lattice optimum computed for at most this many successes (it is slow)
-ROUNDING = 1e-12  # |relative gap| below this is float rounding (the same cost summed two ways)
 LATTICE_MEMO_SIZE = 20_000  # optima kept per process (~100 bytes each)
 _lattice_memo: dict[tuple[Any, ...], Objectives | None] = {}
 
@@ -225,7 +225,7 @@ def summarise(ep: Episodes, max_gap_episodes: int = MAX_GAP_EPISODES) -> dict[st
             if best is not None:
                 opt = weights.cost(best)
                 gap = (weights.cost(obj) - opt) / opt if opt > 0 else 0.0
-                gaps.append(gap if abs(gap) > ROUNDING else 0.0)  # the optimum's own path: 0, not 1e-17
+                gaps.append(rounded(gap))  # the optimum's own path: 0, not 1e-17
 
     def mean(v: list[float]) -> float | None:
         return float(np.mean(v)) if v else None

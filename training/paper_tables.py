@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from training.report import iqm, stratified_bootstrap
+from training.report import iqm, rounded, stratified_bootstrap
 
 PAPER_TABLE6: dict[str, dict[str, float | None]] = {
     "astar": {"path_distance_cm": 30.9, "travel_time_s": 11.0, "training_s": None},
@@ -200,8 +200,7 @@ def fmt(cell: dict[str, Any] | None, digits: int = 3) -> str:
     """'iqm [lo, hi]' or '–'."""
     if cell is None:
         return "–"
-    # float rounding around zero prints as 0, not -5.35e-18 (a planner's gap to its own optimum)
-    v, lo, hi = (0.0 if abs(x) < 1e-12 else x for x in (cell["iqm"], *cell["ci95"]))
+    v, lo, hi = (rounded(x) for x in (cell["iqm"], *cell["ci95"]))  # -5.35e-18 prints as 0
 
     def one(x: float) -> str:
         return f"{x:,.0f}" if abs(x) >= 10 ** digits else f"{x:.{digits}g}"

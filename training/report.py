@@ -56,15 +56,18 @@ def aggregate(per_seed: list[dict[str, Any]]) -> dict[str, Any]:
 def _fmt(agg: dict[str, Any], m: str, digits: int = 3) -> str:
     if m not in agg["iqm"]:
         return "–"
-    v, lo, hi = (_exact(x) for x in (agg["iqm"][m], *agg["ci95"][m]))
+    v, lo, hi = (rounded(x) for x in (agg["iqm"][m], *agg["ci95"][m]))
     if lo == hi:
         return f"{v:.{digits}g}"
     return f"{v:.{digits}g} [{lo:.{digits}g}, {hi:.{digits}g}]"
 
 
-def _exact(x: float) -> float:
+ROUNDING = 1e-12  # |x| below this is float rounding around zero (the same cost summed two ways)
+
+
+def rounded(x: float) -> float:
     """0 for float rounding around zero (a planner's gap to its own optimum: -5e-18), else x."""
-    return 0.0 if abs(x) < 1e-12 else x
+    return 0.0 if abs(x) < ROUNDING else x
 
 
 def radar_scores(methods: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
