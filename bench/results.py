@@ -160,8 +160,9 @@ def main() -> int:
     p.add_argument("--work", type=Path, default=ROOT / "runs" / "results",
                    help="where the runs are kept (default runs/results; resumable)")
     p.add_argument("--docs", type=Path, default=ROOT / "docs" / "results", help="where the report goes")
-    p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--seeds", type=int, default=5, help="training seeds per method and scenario (default 5)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+                   help="runs at a time, each in its own process (default: the CPU count)")
     p.add_argument("--paper-episodes", type=int, default=PAPER_EPISODES,
                    help=f"training episodes per paper-profile run (default {PAPER_EPISODES}; the paper's "
                         "whole budget is 1600)")
