@@ -120,7 +120,7 @@ def run_task(config: dict[str, Any], artifact_dir: Path) -> dict[str, Any]:
         tc = TrainConfig(algo=method, agent=agent, env=env_cfg, profile=config["profile"], seed=seed,
                          n_envs=int(config["n_envs"]), time_budget_s=budget["time_budget_s"],
                          steps=budget["steps"], episodes=budget["episodes"], progress=False)
-        trained = train_and_export(tc, artifact_dir, eval_episodes=0, target=target)
+        trained = train_and_export(tc, artifact_dir, eval_episodes=0, target=target, curve=False)
         ep, summary = evaluate_policy_episodes(artifact_dir, env_cfg, episodes, eval_seed)
         summary["train_wall_s"] = trained["train_wall_s"]
         summary["env_steps"] = trained["env_steps"]

@@ -28,8 +28,12 @@ def sample_observations(cfg: TrainConfig, n: int = 1000) -> np.ndarray:
 
 
 def train_and_export(cfg: TrainConfig, out: Path, eval_episodes: int = 200,
-                     eval_seed: int = 12345, target: TargetSpec | None = None) -> dict[str, Any]:
+                     eval_seed: int = 12345, target: TargetSpec | None = None,
+                     curve: bool = True) -> dict[str, Any]:
     """Train, write the curve and the artifact into `out`, evaluate it; returns a summary dict.
+
+    `curve=False` leaves out training_curve.png (0.8 s of matplotlib a run): a sweep's report
+    draws its own figures from every run's episode_rewards.npy.
 
     With a `target`, training stops at the first greedy held-out check whose Wilson lower bound
     reaches `target.success` (training/target.py) or at the budget, whichever comes first; a run
@@ -52,8 +56,9 @@ def train_and_export(cfg: TrainConfig, out: Path, eval_episodes: int = 200,
     checks_s = checker.checks_s if checker is not None else 0.0
     np.save(out / "episode_rewards.npy", result.episode_rewards)
     (out / "stages.json").write_text(json.dumps(result.stages, indent=1) + "\n")  # Table 4
-    training_curve(result.episode_rewards, out / "training_curve.png",
-                   f"{cfg.algo} on {cfg.env.map} (seed {cfg.seed})")
+    if curve:
+        training_curve(result.episode_rewards, out / "training_curve.png",
+                       f"{cfg.algo} on {cfg.env.map} (seed {cfg.seed})")
     meta = config_to_json(cfg)
     export_artifact(result.agent.policy, sample_observations(cfg), out,
                     observation=cfg.env.observation.to_json(),
