@@ -4,7 +4,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup setup-robot demo test lint typecheck slow bench results clean
+.PHONY: setup setup-robot demo test lint typecheck slow bench results results-quick clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -36,9 +36,15 @@ test: lint
 slow: $(VENV)/.full
 	$(BIN)/pytest -q -m slow
 
-# docs/results/: the paper profile beside ours, 5 seeds (~1.5 h on 2 cores; resumes from runs/results)
+# docs/results/: the paper profile beside ours, 5 seeds, its 400 episodes a run (~46 min on 2 cores;
+# resumes from runs/results)
 results: $(VENV)/.full
 	$(BIN)/python bench/results.py
+
+# The same full comparison with the paper side at 200 episodes a run (~26 min on 2 cores), into
+# runs/results-quick/ (docs/results is left as it is)
+results-quick: $(VENV)/.full
+	$(BIN)/python bench/results.py --paper-episodes 200 --work runs/results-quick --docs runs/results-quick/report
 
 clean:
 	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache

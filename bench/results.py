@@ -13,8 +13,16 @@ The paper profile's 1,600 one-environment episodes cost 2-10 minutes a run on on
 machine's speed, where a wall-clock cap (--paper-cap-s, off by default) gives a faster machine
 more episodes.
 
-    make results                      # = .venv/bin/python bench/results.py
-    .venv/bin/python bench/results.py --paper-episodes 1600    # the paper's whole budget
+    make results                      # = .venv/bin/python bench/results.py   (~46 min here)
+    make results-quick                # the paper side at 200 episodes, into runs/results-quick/ (~26 min)
+    .venv/bin/python bench/results.py --paper-episodes 1600    # the paper's whole budget (hours)
+
+The paper's whole budget cannot fit in half an hour on 2 cores: IDQN's 1,600 episodes on
+paper-env1 are 50,763 environment steps, ~49,800 gradient steps (one per step after the first
+1,000), whose matrix products alone (one update of the dueling 348-348 network on 64 samples:
+1.11 ms of addmm/mm here, torch profiler) take 55 s a run: 100 learner runs are 92 minutes of
+one core, 46 min with 2 workers, before the environments, the checks or the `ours` side (and
+plain DQN's 1,600 episodes were 149,137 steps, three times IDQN's).
 """
 
 from __future__ import annotations
@@ -87,7 +95,8 @@ def summary_md(reports: dict[str, dict[str, Any]], costs: dict[str, dict[str, fl
           f"{TARGET} (checked on 200 episodes every 20,000 steps, the paper profile's every "
           f"{PAPER_CHECK_EVERY:,}) or its budget ran out, then evaluated from "
           "its exported ONNX file on 300 held-out episodes per seed. Cells: IQM across seeds [95 % "
-          "bootstrap interval]. The profiles are defined in [docs/training.md](../training.md#profiles).",
+          "bootstrap interval]. The profiles are defined in "
+          f"[docs/training.md]({meta['docs']}/training.md#profiles).",
           ""]
     cap = ("the paper's 1,600 episodes" if paper_episodes >= 1600 else
            f"{paper_episodes:,} of the paper's 1,600 episodes (ε then "
@@ -99,7 +108,8 @@ def summary_md(reports: dict[str, dict[str, Any]], costs: dict[str, dict[str, fl
            "- **ours**: geodesic hints, Eq. 7, 64 environments, 60 s a run.", "",
            f"A learner stops as soon as its check shows {TARGET} (an observed ~0.94 on 200 episodes), so "
            "the success below is where each run stopped, not what the setup can reach: trained for its "
-           "whole budget, `ours` reaches 0.98–1.00 ([docs/training.md](../training.md), \"Measured\"). "
+           f"whole budget, `ours` reaches 0.98–1.00 ([docs/training.md]({meta['docs']}/training.md), "
+           "\"Measured\"). "
            "Table 6 is the figure the target is for: how long each setup takes to get there.", "",
            "## Success on held-out episodes (Table 7)", "",
            "| map | movers | method | paper profile (%) | ours (%) | paper's figure (%) "
@@ -141,7 +151,8 @@ def summary_md(reports: dict[str, dict[str, Any]], costs: dict[str, dict[str, fl
     md.append(f"| both | {sum(c['runs'] for c in costs.values()):.0f} "
               f"| {sum(c['span_s'] for c in costs.values()) / 60:.1f} "
               f"| {sum(c['run_s'] for c in costs.values()) / 60:.1f} |")
-    md += ["", "Wall: from the first run's start to the last run's end, with 2 workers on 2 cores.", "",
+    md += ["", f"Wall: from the first run's start to the last run's end, with {meta['workers']} workers on "
+           f"{meta['cores']} cores.", "",
            "## Reports and figures", ""]
     for name in reports:
         md.append(f"- [{name}/report.md]({name}/report.md): Tables 4, 6 and 7 per scenario and method, the "
@@ -154,7 +165,25 @@ _LEARNERS = ("dqn", "ddqn", "d3qn", "edqn", "idqn")
 _ORDER = {m: i for i, m in enumerate(("astar", "replan-astar", "lattice", *_LEARNERS))}
 
 
-def main() -> int:
+def regenerate_command(args: argparse.Namespace) -> str:
+    """The command that gives this report again: `make results` for the defaults, else every
+    option that differs from them."""
+    defaults = {"work": ROOT / "runs" / "results", "docs": ROOT / "docs" / "results", "seeds": 5,
+                "workers": os.cpu_count() or 1, "paper_episodes": PAPER_EPISODES, "paper_cap_s": 0.0}
+    changed = [(k, v) for k, v in vars(args).items() if k in defaults and v != defaults[k]]
+    if not changed:
+        return "make results"
+
+    def value(v: object) -> object:
+        if isinstance(v, Path) and v.absolute().is_relative_to(ROOT):
+            return v.absolute().relative_to(ROOT)
+        return v
+
+    shown = [f"--{k.replace('_', '-')} {value(v)}" for k, v in changed]
+    return ".venv/bin/python bench/results.py " + " ".join(shown)
+
+
+def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     p.add_argument("--work", type=Path, default=ROOT / "runs" / "results",
@@ -168,6 +197,11 @@ def main() -> int:
                         "whole budget is 1600)")
     p.add_argument("--paper-cap-s", type=float, default=0.0,
                    help="also cap each paper-profile run at this many seconds of training (0: no cap)")
+    return p
+
+
+def main() -> int:
+    p = parser()
     args = p.parse_args()
     if args.paper_episodes < 1 or args.seeds < 1 or args.workers < 1 or not args.paper_cap_s >= 0:
         p.error("--paper-episodes, --seeds and --workers must be >= 1, --paper-cap-s >= 0")
@@ -198,12 +232,10 @@ def main() -> int:
     cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                 if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() \
         else platform.processor()
-    default = args.paper_cap_s == 0 and args.seeds == 5 and args.paper_episodes == PAPER_EPISODES
-    command = "make results" if default else (
-        f".venv/bin/python bench/results.py --seeds {args.seeds} --paper-episodes {args.paper_episodes}"
-        + (f" --paper-cap-s {args.paper_cap_s:g}" if args.paper_cap_s > 0 else ""))
-    meta = {"command": command, "commit": commit, "date": dt.date.today().isoformat(),
-            "machine": f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"}
+    meta = {"command": regenerate_command(args), "commit": commit, "date": dt.date.today().isoformat(),
+            "machine": f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}",
+            "workers": str(args.workers), "cores": str(os.cpu_count()),
+            "docs": os.path.relpath(ROOT / "docs", args.docs.absolute())}
     md = summary_md(reports, costs, meta, args.paper_cap_s, args.paper_episodes)
     (args.docs / "README.md").write_text(md)
     print(f"results: wrote {args.docs / 'README.md'} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)

@@ -50,7 +50,8 @@ def train_and_export(cfg: TrainConfig, out: Path, eval_episodes: int = 200,
     if checker is not None:
         if checker.stopped:
             stopped_by = "target"
-        elif not checker.checks or checker.checks[-1].env_steps != result.env_steps:
+        elif (not checker.checks or checker.checks[-1].env_steps != result.env_steps
+              or not checker.checks[-1].complete):  # the figure reported: every episode run
             checker.check(result.agent, result.env_steps, result.wall_s, final=True)
     target_json = checker.summary() if checker is not None else None
     checks_s = checker.checks_s if checker is not None else 0.0

@@ -12,6 +12,13 @@ The exploring success of the progress bar is not used: it counts training episod
 pairs or maps) under ε or σ noise, and says neither how the greedy policy does nor how it does
 on pairs or maps it never trained on.
 
+A scheduled check gives up as soon as it cannot pass: once more of its episodes have failed
+(collided or run out of steps) than a Wilson lower bound of P allows, whatever the others do
+(`TargetSpec.give_up_after`); the stop decision is the one the whole check would give, at a
+fraction of its cost while the policy is still far from P. Such a check is recorded with
+`complete` false. The check that reaches P, and the final one a budget-stopped run gets, run
+every episode: their success rate is the figure reported.
+
 Repeated looks at a growing policy are optional stopping: the first check above P is more
 likely a lucky one than a single planned test would be. The default check seed differs from
 the final evaluation's (train: 12345, compare: 10000 + seed), so the figure reported after
@@ -94,6 +101,15 @@ class TargetSpec:
                                  f"Wilson lower bound of {best:.4f}; use --target-episodes "
                                  f"{min_episodes_for(self.success)} or more")
 
+    def give_up_after(self) -> int:
+        """Failed episodes after which a check cannot reach P: the fewest F with a Wilson lower
+        bound of (episodes − F) / episodes below `success`."""
+        n = self.episodes
+        fails = 1
+        while wilson_interval(n - fails, n)[0] >= self.success:
+            fails += 1
+        return fails
+
     def log_every(self, n_envs: int, at_most: int) -> int:
         """A trainer `log_every` (vector steps, ≤ `at_most`) that puts the hook's calls close to
         every multiple of `every_steps`: the vector steps per check, split into equal parts.
@@ -110,16 +126,21 @@ class TargetSpec:
 
 @dataclass(frozen=True)
 class Check:
-    """One greedy held-out evaluation during training."""
+    """One greedy held-out evaluation during training. A check that gave up (`complete` false)
+    stopped at its `failures`-th failed episode: `successes` counts the episodes that had
+    succeeded by then, and `low`/`high` are the interval of its best case, (episodes − failures)
+    successes, whose lower bound is below P."""
 
     env_steps: int  # environment steps trained when it ran
     wall_s: float  # training seconds at that point (checks excluded)
     successes: int
     episodes: int
-    low: float  # Wilson 95 % interval of successes / episodes
+    low: float  # Wilson 95 % interval of successes / episodes (best case if not complete)
     high: float
     check_s: float  # seconds the check itself took
     final: bool = False  # run after the budget ended, not by the schedule
+    failures: int = 0  # episodes that collided or ran out of steps
+    complete: bool = True  # every episode ran to its end
 
     @property
     def success_rate(self) -> float:
@@ -145,6 +166,14 @@ class HeldOutEpisodes:
 
     def success(self, agent: DQNAgent) -> tuple[NDArray[np.bool_], VecGridEnv]:
         """Per-episode success of `agent` acting greedily, and the env the episodes ran in."""
+        success, _, env, _ = self.outcomes(agent)
+        return success, env
+
+    def outcomes(self, agent: DQNAgent, give_up_after: int | None = None
+                 ) -> tuple[NDArray[np.bool_], NDArray[np.bool_], VecGridEnv, bool]:
+        """(succeeded, failed, env, complete) per episode; with `give_up_after` = F the episodes
+        stop at the step where F of them have failed (complete False), the others then neither
+        (still running)."""
         from training.evaluate import step_until_done
 
         def greedy(env: VecGridEnv, obs: NDArray[np.float32]) -> NDArray[np.int64]:
@@ -152,9 +181,13 @@ class HeldOutEpisodes:
 
         env = copy.deepcopy(self._env)
         success = np.zeros(len(self._obs), dtype=bool)
+        failed = np.zeros(len(self._obs), dtype=bool)
         for res, active in step_until_done(env, self._obs.copy(), greedy, self.max_steps):
             success |= active & res.reached
-        return success, env
+            failed |= active & (res.terminated | res.truncated) & ~res.reached
+            if give_up_after is not None and int(failed.sum()) >= give_up_after:
+                return success, failed, env, False
+        return success, failed, env, True
 
 
 def held_out_success(agent: DQNAgent, env_cfg: EnvConfig, episodes: int, seed: int
@@ -193,18 +226,21 @@ class TargetChecker:
         if env_steps < self._next_steps:
             return False
         self._next_steps = (env_steps // self.spec.every_steps + 1) * self.spec.every_steps
-        self.stopped = self.check(agent, env_steps, wall_s).low >= self.spec.success
+        self.stopped = self.check(agent, env_steps, wall_s, give_up=True).low >= self.spec.success
         return self.stopped
 
-    def check(self, agent: DQNAgent, env_steps: int, wall_s: float, final: bool = False) -> Check:
-        """Evaluate now, whatever the schedule; recorded in `checks`."""
+    def check(self, agent: DQNAgent, env_steps: int, wall_s: float, final: bool = False,
+              give_up: bool = False) -> Check:
+        """Evaluate now, whatever the schedule; recorded in `checks`. `give_up`: stop as soon as
+        P is out of reach (the scheduled checks; the final check runs every episode)."""
         t0 = time.perf_counter()
         if self._episodes is None:  # drawn at the first check (its time counted there)
             self._episodes = HeldOutEpisodes(self.env_cfg, self.spec.episodes, self.spec.seed)
-        success, _ = self._episodes.success(agent)
-        k, n = int(success.sum()), len(success)
-        low, high = wilson_interval(k, n)
-        c = Check(env_steps, wall_s, k, n, low, high, time.perf_counter() - t0, final)
+        limit = self.spec.give_up_after() if give_up else None
+        success, failed, _, complete = self._episodes.outcomes(agent, limit)
+        k, f, n = int(success.sum()), int(failed.sum()), len(success)
+        low, high = wilson_interval(k, n) if complete else wilson_interval(n - f, n)
+        c = Check(env_steps, wall_s, k, n, low, high, time.perf_counter() - t0, final, f, complete)
         self.checks.append(c)
         return c
 

@@ -99,7 +99,10 @@ def test_corrupt_manifest_is_one_line_and_exit_2(trained: Path, tmp_path: Path) 
     assert "not valid JSON" in r.stderr
 
 
-def test_ctrl_c_during_train_keeps_the_weights_so_far_and_says_how_to_use_them(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("signame", "code", "said"), [("SIGINT", 130, "train interrupted after"),
+                                                       ("SIGTERM", 143, "train stopped by SIGTERM after")])
+def test_ctrl_c_or_sigterm_during_train_keeps_the_weights_so_far_and_says_how_to_use_them(
+        tmp_path: Path, signame: str, code: int, said: str) -> None:
     # Long before the first periodic checkpoint (every 60 s): the weights of the moment are saved.
     import signal
     import time
@@ -120,16 +123,16 @@ def test_ctrl_c_during_train_keeps_the_weights_so_far_and_says_how_to_use_them(t
             assert time.monotonic() < deadline, "training did not log"
             time.sleep(0.05)
         assert not (out / "checkpoint.pt").exists()  # nothing saved yet
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(getattr(signal, signame))
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
-    assert proc.returncode == 130, err
+    assert proc.returncode == code, err
     lines = err.strip().splitlines()
     assert len(lines) == 1, err  # one line, no traceback
-    assert "train interrupted after" in lines[0]
+    assert said in lines[0]
     assert f"{out / 'checkpoint.pt'}" in lines[0]
     assert "robot-stack export --checkpoint" in lines[0]
     records = [json.loads(line) for line in metrics.read_text().splitlines()]

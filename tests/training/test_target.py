@@ -165,6 +165,61 @@ def test_replayed_episodes_are_a_fresh_draw_each_time_movers_included() -> None:
     assert len(outcomes) > 1  # the policies differed where it shows
 
 
+@pytest.mark.parametrize(("p", "n"), [(0.9, 200), (0.6, 40), (0.5, 20), (0.99, 400), (0.3, 5)])
+def test_a_check_gives_up_at_the_first_failure_that_rules_out_p(p: float, n: int) -> None:
+    fails = TargetSpec(p, episodes=n).give_up_after()
+    assert wilson_interval(n - fails, n)[0] < p <= wilson_interval(n - fails + 1, n)[0]
+
+
+def test_checks_that_give_up_decide_as_the_whole_check_would() -> None:
+    # Random policies on a small map, against targets they sometimes reach: a check that gives up
+    # must be one whose every episode, run to the end, would not have reached P either.
+    probe = VecGridEnv(TINY, 1, seed=0)
+    agent = DQNAgent(probe.observe().shape[1], probe.actions.n, get_preset("idqn"))
+    rng = np.random.default_rng(1)
+    decisions, gave_up, cut_short = set(), 0, 0
+    for trial in range(8):
+        with torch.no_grad():
+            for param in agent.q.parameters():
+                param.add_(torch.from_numpy(rng.normal(0, 0.5, tuple(param.shape)).astype(np.float32)))
+        for p in (0.01, 0.03, 0.08):  # these nets succeed in 1-6 of the 60 episodes
+            spec = TargetSpec(p, episodes=60, seed=5)
+            checker = TargetChecker(spec, TINY)
+            early = checker.check(agent, trial, 0.0, give_up=True)
+            whole = checker.check(agent, trial, 0.0)
+            assert whole.complete
+            assert whole.successes + whole.failures == 60  # every episode ended (goal, collision, time)
+            assert (early.low >= p) == (whole.low >= p)
+            decisions.add(whole.low >= p)
+            if early.complete:
+                assert (early.successes, early.failures) == (whole.successes, whole.failures)
+                assert early.low == whole.low
+            else:
+                gave_up += 1
+                assert early.failures >= spec.give_up_after()
+                assert early.successes <= whole.successes <= 60 - early.failures
+                assert early.failures <= whole.failures
+                assert early.low == wilson_interval(60 - early.failures, 60)[0] < p
+                cut_short += early.successes + early.failures < 60  # episodes left running
+    assert decisions == {True, False}
+    assert gave_up > 0
+    assert cut_short > 0
+
+
+def test_a_run_whose_last_check_gave_up_gets_a_whole_final_check(tmp_path: Path) -> None:
+    # Budget 2,048 steps, a check every 1,024 (the hook runs every 256): the last scheduled check
+    # is at the budget's last step and, the net still in its warm-up, gives up; the figure
+    # reported must come from a check that ran every episode.
+    spec = TargetSpec(0.9, every_steps=1024, episodes=50)
+    summary = train_and_export(_tiny_cfg(2048, log_every=16), tmp_path, eval_episodes=0, target=spec)
+    checks = summary["target"]["checks"]
+    assert summary["env_steps"] == 2048
+    assert [c["env_steps"] for c in checks] == [1024, 2048, 2048]
+    assert [c["complete"] for c in checks] == [False, False, True]
+    assert checks[-1]["final"]
+    assert summary["target"]["success_rate"] == checks[-1]["successes"] / 50
+
+
 def test_checker_checks_at_each_multiple_and_not_between() -> None:
     checker = TargetChecker(TargetSpec(0.5, every_steps=1000, episodes=20), TINY)
     # The hook runs every 16 vector steps × 16 envs = 256 transitions; a check runs at the first
@@ -237,7 +292,8 @@ def test_train_json_carries_the_target_fields(tmp_path: Path) -> None:
     assert {"success", "reached", "success_rate", "interval", "episodes", "checks"} <= set(s["target"])
     assert s["target"]["success"] == 0.6
     assert s["target"]["episodes"] == 40
-    check_fields = {"env_steps", "wall_s", "successes", "episodes", "low", "high", "check_s", "final"}
+    check_fields = {"env_steps", "wall_s", "successes", "episodes", "low", "high", "check_s", "final",
+                    "failures", "complete"}
     assert check_fields == set(s["target"]["checks"][0])
     line = target_line(s)
     assert line.startswith(f"target 0.6 reached at {s['env_steps']} steps, ")

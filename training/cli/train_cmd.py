@@ -6,6 +6,9 @@ evaluation figures of a quick held-out evaluation through onnxruntime).
 
 With --target-success P the run stops at the first greedy check on held-out episodes whose
 Wilson 95 % lower bound reaches P (training/target.py), the budget still capping it.
+
+Ctrl-C (SIGINT) or SIGTERM (a batch scheduler's stop, `kill`) stops the run with the weights of
+that moment in checkpoint.pt and one line naming it; exit 130 (SIGINT) or 143 (SIGTERM).
 """
 
 from __future__ import annotations
@@ -13,7 +16,9 @@ from __future__ import annotations
 import argparse
 import ast
 import json
+import signal
 import sys
+from types import FrameType
 from typing import Any
 
 from robot_stack.errors import UserInputError
@@ -99,15 +104,27 @@ def run(args: argparse.Namespace) -> int:
                       n_envs=args.n_envs,
                       episodes=args.episodes, steps=args.steps, time_budget_s=args.time_budget_s,
                       progress=not args.no_progress)
+    # SIGTERM stops the run as Ctrl-C does: the trainer saves the weights of the moment.
+    terminated: list[int] = []
+
+    def terminate(signum: int, frame: FrameType | None) -> None:
+        terminated.append(signum)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one must not cut the save short
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, terminate)
     try:
         summary = train_and_export(cfg, out, eval_episodes=args.eval_episodes, target=target)
     except TrainingInterrupted as stop:
-        print(f"robot-stack: train interrupted after {stop.env_steps:,} env steps ({stop.episodes:,} "
+        how = "stopped by SIGTERM" if terminated else "interrupted"
+        print(f"robot-stack: train {how} after {stop.env_steps:,} env steps ({stop.episodes:,} "
               f"episodes): the weights so far are in {stop.checkpoint}, the curve in "
               f"{out / 'metrics.jsonl'}; "
               f"`robot-stack export --checkpoint {stop.checkpoint} --out DIR` makes a policy of them",
               file=sys.stderr)
-        return 130
+        return 128 + signal.SIGTERM if terminated else 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     if args.json:
         print(json.dumps(summary))
     else:
