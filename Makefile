@@ -41,7 +41,7 @@ slow: $(VENV)/.full
 results: $(VENV)/.full
 	$(BIN)/python bench/results.py
 
-# The same full comparison with the paper side at 200 episodes a run (~26 min on 2 cores), into
+# The same full comparison with the paper side at 200 episodes a run (25-31 min on 2 cores), into
 # runs/results-quick/ (docs/results is left as it is)
 results-quick: $(VENV)/.full
 	$(BIN)/python bench/results.py --paper-episodes 200 --work runs/results-quick --docs runs/results-quick/report

@@ -14,7 +14,7 @@ machine's speed, where a wall-clock cap (--paper-cap-s, off by default) gives a 
 more episodes.
 
     make results                      # = .venv/bin/python bench/results.py   (~46 min here)
-    make results-quick                # the paper side at 200 episodes, into runs/results-quick/ (~26 min)
+    make results-quick                # the paper side at 200 episodes, into runs/results-quick/ (~30 min)
     .venv/bin/python bench/results.py --paper-episodes 1600    # the paper's whole budget (hours)
 
 The paper's whole budget cannot fit in half an hour on 2 cores: IDQN's 1,600 episodes on
@@ -173,6 +173,10 @@ def regenerate_command(args: argparse.Namespace) -> str:
     changed = [(k, v) for k, v in vars(args).items() if k in defaults and v != defaults[k]]
     if not changed:
         return "make results"
+    quick = {"work": ROOT / "runs" / "results-quick", "docs": ROOT / "runs" / "results-quick" / "report",
+             "paper_episodes": 200}  # the Makefile's results-quick
+    if {k: v.absolute() if isinstance(v, Path) else v for k, v in changed} == quick:
+        return "make results-quick"
 
     def value(v: object) -> object:
         if isinstance(v, Path) and v.absolute().is_relative_to(ROOT):

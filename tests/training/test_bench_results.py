@@ -28,9 +28,15 @@ def test_the_defaults_are_make_results_and_anything_else_is_spelled_out() -> Non
     assert results.regenerate_command(p.parse_args([])) == "make results"
     quick = p.parse_args(["--paper-episodes", "200", "--work", str(ROOT / "runs" / "results-quick"),
                           "--docs", str(ROOT / "runs" / "results-quick" / "report")])
-    assert results.regenerate_command(quick) == (
+    assert results.regenerate_command(quick) == "make results-quick"
+    almost = p.parse_args(["--paper-episodes", "150", "--work", str(ROOT / "runs" / "results-quick"),
+                           "--docs", str(ROOT / "runs" / "results-quick" / "report")])
+    assert results.regenerate_command(almost) == (
         ".venv/bin/python bench/results.py --work runs/results-quick --docs runs/results-quick/report "
-        "--paper-episodes 200")
+        "--paper-episodes 150")
+    make = (ROOT / "Makefile").read_text()
+    assert ("bench/results.py --paper-episodes 200 --work runs/results-quick --docs runs/results-quick/report"
+            in make)
     workers = (os.cpu_count() or 1) + 1
     other = p.parse_args(["--seeds", "3", "--workers", str(workers), "--docs", "/elsewhere"])
     assert results.regenerate_command(other) == (
