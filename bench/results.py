@@ -167,10 +167,9 @@ _ORDER = {m: i for i, m in enumerate(("astar", "replan-astar", "lattice", *_LEAR
 
 def regenerate_command(args: argparse.Namespace) -> str:
     """The command that gives this report again: `make results` for the defaults, else every
-    option that differs from them."""
-    defaults = {"work": ROOT / "runs" / "results", "docs": ROOT / "docs" / "results", "seeds": 5,
-                "workers": os.cpu_count() or 1, "paper_episodes": PAPER_EPISODES, "paper_cap_s": 0.0}
-    changed = [(k, v) for k, v in vars(args).items() if k in defaults and v != defaults[k]]
+    option that differs from them (the defaults are the parser's own)."""
+    defaults = parser()
+    changed = [(k, v) for k, v in vars(args).items() if v != defaults.get_default(k)]
     if not changed:
         return "make results"
     quick = {"work": ROOT / "runs" / "results-quick", "docs": ROOT / "runs" / "results-quick" / "report",

@@ -65,8 +65,9 @@ class TrainResult:
 
 
 class TrainingInterrupted(KeyboardInterrupt):
-    """Ctrl-C (or SIGINT) during `train`: the weights so far were saved to `checkpoint` (None
-    without an out_dir) after `env_steps` steps and `episodes` episodes."""
+    """Ctrl-C (SIGINT; `robot-stack train` turns SIGTERM into the same) during `train`: the
+    weights so far were saved to `checkpoint` (None without an out_dir) after `env_steps` steps
+    and `episodes` episodes."""
 
     def __init__(self, env_steps: int, episodes: int, checkpoint: Path | None) -> None:
         super().__init__(f"training interrupted after {env_steps} env steps")
